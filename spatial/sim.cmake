@@ -22,7 +22,7 @@ insightmap_add_library(spatial
 
 insightmap_add_binary(insightmap-scene
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/tools/scene_cli.cpp
-  DEPS insightmap::spatial CLI11::CLI11)
+  DEPS insightmap::spatial insightmap::fusion CLI11::CLI11)
 # --bench records what it measured: the commit (at configure time) and the build flags.
 string(TOUPPER "${CMAKE_BUILD_TYPE}" CMAKE_BUILD_TYPE_UPPER)
 execute_process(COMMAND git rev-parse --short HEAD WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}

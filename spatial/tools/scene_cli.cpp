@@ -3,10 +3,12 @@
 // as PLY + JSON; --bench prints renderer and simulator throughput.
 #include "insightmap/spatial/episode.hpp"
 #include "insightmap/spatial/expert.hpp"
+#include "insightmap/spatial/map_render.hpp"
 #include "insightmap/spatial/ply.hpp"
 #include "insightmap/spatial/procedural.hpp"
 #include "insightmap/spatial/renderer.hpp"
 #include "insightmap/spatial/simulator.hpp"
+#include "insightmap/spatial/tsdf.hpp"
 #include "insightmap/spatial/view_selection.hpp"
 
 #include <CLI/CLI.hpp>
@@ -194,25 +196,54 @@ int run_bench(const sp::Scene& scene, int reps, bool json) {
     sc.image_width = sc.image_height = size;
     sp::Simulator sim(scene, sc);
     auto eps = sp::generate_episodes(scene, sim.navgrid(), sp::Split::train, 1, 3);
-    std::vector<double> render_ms, step_ms, step_cpu;
+    // The full step a navigating agent pays: simulate + render the frame, integrate it into the
+    // episode's TSDF (the corpus' settings: 5 cm voxels, one thread) and draw the 512 px local map
+    // (16 m, heading up, with the trajectory).
+    std::vector<double> render_ms, step_ms, step_cpu, fuse_ms, map_ms, full_ms, full_cpu;
+    sp::TsdfConfig tc;
+    tc.voxel_size = 0.05f;
+    tc.num_threads = 1;
+    tc.max_depth = 12.0f;
+    const sp::MapStyle style;
     for (const auto& ep : eps) {
       sp::ShortestPathExpert expert(sim.navgrid(), ep.goals[0].position.head<2>(), ep.goals[0].radius);
       sim.reset({ep.start_position, ep.start_yaw});
+      sp::Tsdf tsdf(tc);
+      sp::MapOverlay overlay;
       while (!sim.done()) {
         const auto a = expert.next_action(sim.state().position.head<2>(), sim.state().yaw);
         const auto t0 = Clock::now();
         const double c0 = cpu_ms();
-        sim.step(a);
+        const sp::StepResult res = sim.step(a);
         step_cpu.push_back(cpu_ms() - c0);
         step_ms.push_back(ms_since(t0));
         render_ms.push_back(sim.last_render_ms());
+        const auto t1 = Clock::now();
+        tsdf.integrate(res.observation.depth, res.observation.rgb, sp::intrinsics_from(sim.intrinsics()),
+                       res.observation.T_world_cam);
+        fuse_ms.push_back(ms_since(t1));
+        const auto t2 = Clock::now();
+        overlay.trajectory.push_back(sim.state().position.head<2>());
+        const sp::Pose2 agent{sim.state().position.x(), sim.state().position.y(), sim.state().yaw};
+        overlay.agent = agent;
+        const cv::Mat map = sp::render_local_map(tsdf, agent, sim.state().position.z(), overlay, sp::MapVariant::kFull, style);
+        if (map.empty()) throw std::runtime_error("bench: empty local map");
+        map_ms.push_back(ms_since(t2));
+        full_cpu.push_back(cpu_ms() - c0);
+        full_ms.push_back(ms_since(t0));
       }
     }
     const Stats r = stats(render_ms), st = stats(step_ms), sc_cpu = stats(step_cpu);
+    const Stats fu = stats(fuse_ms), mp = stats(map_ms), fl = stats(full_ms), fc = stats(full_cpu);
     std::printf("simulator step %3dx%-3d render %.2f ms wall [%.2f, %.2f], whole step %.2f ms wall, %.2f CPU-ms, %zu steps\n",
                 size, size, r.median, r.min, r.max, st.median, sc_cpu.median, step_ms.size());
+    std::printf("full step      %3dx%-3d simulate+render %.2f + TSDF integrate %.2f + local map %.2f = %.2f ms wall "
+                "[%.2f, %.2f], %.2f CPU-ms\n",
+                size, size, st.median, fu.median, mp.median, fl.median, fl.min, fl.max, fc.median);
     out["sim_step_" + std::to_string(size)] = {{"render_ms", r.median}, {"step_ms", st.median}, {"step_cpu_ms", sc_cpu.median},
                                                {"steps", step_ms.size()}};
+    out["full_step_" + std::to_string(size)] = {{"step_ms", st.median}, {"integrate_ms", fu.median}, {"local_map_ms", mp.median},
+                                                {"full_ms", fl.median}, {"full_cpu_ms", fc.median}};
   }
   if (json) std::cout << out.dump() << std::endl;
   return 0;
