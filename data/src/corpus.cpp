@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <exception>
 #include <filesystem>
+#include <fstream>
 #include <mutex>
 #include <stdexcept>
 #include <thread>
@@ -88,6 +89,69 @@ nlohmann::json CorpusConfig::to_json() const {
             {"grounding_views", statics.grounding_views}, {"candidate_spacing", statics.candidate_spacing},
             {"candidate_yaws", statics.candidate_yaws}, {"surface_points", statics.surface_points},
             {"voxel_size", statics.voxel_size}, {"map_variant", tasks::map_variant_name(statics.map_variant)}}}};
+}
+
+std::vector<std::string> apply_corpus_settings(const nlohmann::json& corpus_config, NavConfig& nav,
+                                               StaticConfig& statics) {
+  std::vector<std::string> applied;
+  if (!corpus_config.is_object()) return applied;
+  auto section = [&](const char* name) {
+    return corpus_config.contains(name) && corpus_config[name].is_object() ? corpus_config[name] : nlohmann::json::object();
+  };
+  const nlohmann::json n = section("nav"), st = section("static");
+  auto take = [&](const nlohmann::json& obj, const std::string& sec, const char* key, auto& field) {
+    if (!obj.contains(key)) return;
+    if (!obj[key].is_number())
+      throw std::invalid_argument("corpus settings: " + sec + "." + key + " is not a number: " + obj[key].dump());
+    field = obj[key].get<std::decay_t<decltype(field)>>();
+    applied.push_back(sec + "." + key);
+  };
+  auto take_variant = [&](const nlohmann::json& obj, const std::string& sec, tasks::MapVariant& field) {
+    if (!obj.contains("map_variant")) return;
+    if (!obj["map_variant"].is_string())
+      throw std::invalid_argument("corpus settings: " + sec + ".map_variant is not a string: " + obj["map_variant"].dump());
+    field = tasks::parse_map_variant(obj["map_variant"].get<std::string>());
+    applied.push_back(sec + ".map_variant");
+  };
+  take(n, "nav", "current_px", nav.current_px);
+  take(n, "nav", "view_px", nav.view_px);
+  take(n, "nav", "map_px", nav.map_px);
+  take(n, "nav", "map_extent_m", nav.map_extent_m);
+  take(n, "nav", "hfov_deg", nav.hfov_deg);
+  take(n, "nav", "min_geodesic", nav.min_geodesic);
+  take(n, "nav", "max_geodesic", nav.max_geodesic);
+  take(n, "nav", "max_history_views", nav.max_history_views);
+  take(n, "nav", "history_gamma", nav.history_gamma);
+  take(n, "nav", "voxel_size", nav.voxel_size);
+  take(n, "nav", "long_fraction", nav.long_fraction);
+  take_variant(n, "nav", nav.map_variant);
+  take(st, "static", "view_px", statics.view_px);
+  take(st, "static", "render_px", statics.render_px);
+  take(st, "static", "map_px", statics.map_px);
+  take(st, "static", "hfov_deg", statics.hfov_deg);
+  take(st, "static", "qa_views", statics.qa_views);
+  take(st, "static", "grounding_views", statics.grounding_views);
+  take(st, "static", "candidate_spacing", statics.candidate_spacing);
+  take(st, "static", "candidate_yaws", statics.candidate_yaws);
+  take(st, "static", "surface_points", statics.surface_points);
+  take(st, "static", "voxel_size", statics.voxel_size);
+  take_variant(st, "static", statics.map_variant);
+  nav.validate();
+  statics.validate();
+  return applied;
+}
+
+nlohmann::json read_checkpoint_corpus(const std::string& checkpoint_dir) {
+  const std::string path = checkpoint_dir + "/" + kCheckpointCorpusFile;
+  std::ifstream in(path);
+  if (!in) return nullptr;
+  try {
+    nlohmann::json j;
+    in >> j;
+    return j;
+  } catch (const std::exception& e) {
+    throw std::runtime_error(path + " is not valid JSON: " + e.what());
+  }
 }
 
 std::vector<SceneQuota> plan_quotas(const CorpusConfig& c) {

@@ -1,6 +1,8 @@
 // Harness configuration, checkpoint loading, benchmark generation and the closed-loop episode.
 #include "insightmap/eval/harness.hpp"
 
+#include "insightmap/data/corpus.hpp"
+
 #include "insightmap/spatial/expert.hpp"
 #include "insightmap/spatial/procedural.hpp"
 #include "insightmap/tasks/packed_adapter.hpp"
@@ -189,10 +191,13 @@ LoadedModel::LoadedModel(const std::string& d, const std::string& task_config_pa
   vae.load(require_file(d, "ae.safetensors"));
   train_state = read_json_or_null(d + "/trainer_state.json");
   if (train_state.is_object() && train_state.contains("train_config")) train_config = train_state["train_config"];
+  corpus = data::read_checkpoint_corpus(d);
   tasks::TaskConfig base;
   if (!task_config_path.empty()) {
     const nlohmann::json j = read_json_or_null(task_config_path);
     if (j.is_null()) throw std::runtime_error("cannot read task config " + task_config_path);
+    base = tasks::task_config_from_json(j);
+  } else if (const nlohmann::json j = read_json_or_null(d + "/task.json"); !j.is_null()) {
     base = tasks::task_config_from_json(j);
   } else if (train_config.is_object() && train_config.contains("task")) {
     base = tasks::task_config_from_json(train_config["task"]);
@@ -201,45 +206,13 @@ LoadedModel::LoadedModel(const std::string& d, const std::string& task_config_pa
 }
 
 std::vector<std::string> apply_checkpoint_settings(const LoadedModel& model, HarnessConfig& config) {
-  std::vector<std::string> applied;
   config.nav.map_variant = model.task.map_variant;
   config.statics.map_variant = model.task.map_variant;
-  const nlohmann::json& tc = model.train_config;
-  if (!tc.is_object() || !tc.contains("corpus") || !tc["corpus"].is_object()) return applied;
-  const nlohmann::json& build = tc["corpus"].value("build", nlohmann::json::object());
-  auto take = [&](const nlohmann::json& obj, const char* section, const char* key, auto& field) {
-    if (obj.is_object() && obj.contains(key) && obj[key].is_number()) {
-      field = obj[key].get<std::decay_t<decltype(field)>>();
-      applied.push_back(std::string(section) + "." + key);
-    }
-  };
-  const nlohmann::json nav = build.value("nav", nlohmann::json::object());
-  data::NavConfig& n = config.nav;
-  take(nav, "nav", "current_px", n.current_px);
-  take(nav, "nav", "view_px", n.view_px);
-  take(nav, "nav", "map_px", n.map_px);
-  take(nav, "nav", "map_extent_m", n.map_extent_m);
-  take(nav, "nav", "hfov_deg", n.hfov_deg);
-  take(nav, "nav", "min_geodesic", n.min_geodesic);
-  take(nav, "nav", "max_geodesic", n.max_geodesic);
-  take(nav, "nav", "max_history_views", n.max_history_views);
-  take(nav, "nav", "history_gamma", n.history_gamma);
-  take(nav, "nav", "voxel_size", n.voxel_size);
-  take(nav, "nav", "long_fraction", n.long_fraction);
-  const nlohmann::json st = build.value("static", nlohmann::json::object());
-  data::StaticConfig& s = config.statics;
-  take(st, "static", "view_px", s.view_px);
-  take(st, "static", "render_px", s.render_px);
-  take(st, "static", "map_px", s.map_px);
-  take(st, "static", "hfov_deg", s.hfov_deg);
-  take(st, "static", "qa_views", s.qa_views);
-  take(st, "static", "grounding_views", s.grounding_views);
-  take(st, "static", "candidate_spacing", s.candidate_spacing);
-  take(st, "static", "candidate_yaws", s.candidate_yaws);
-  take(st, "static", "surface_points", s.surface_points);
-  take(st, "static", "voxel_size", s.voxel_size);
-  config.nav.validate();
-  config.statics.validate();
+  std::vector<std::string> applied = data::apply_corpus_settings(model.corpus, config.nav, config.statics);
+  // The task config decides the map variant the model reads; the corpus' must agree (checked by
+  // run_harness), so the task's wins here.
+  config.nav.map_variant = model.task.map_variant;
+  config.statics.map_variant = model.task.map_variant;
   return applied;
 }
 

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 namespace insightmap::model {
 
@@ -16,6 +17,16 @@ AdamW::AdamW(const ParamStore& ps, const AdamWConfig& cfg) : cfg_(cfg) {
                                 std::to_string(cfg.eps) + ")");
   m_.assign(ps.total_floats(), 0.f);
   v_.assign(ps.total_floats(), 0.f);
+}
+
+void AdamW::set_state(int t, std::vector<float> m, std::vector<float> v) {
+  if (m.size() != m_.size() || v.size() != v_.size())
+    throw std::runtime_error("optimiser state has " + std::to_string(m.size()) + " / " + std::to_string(v.size()) +
+                             " floats; the model has " + std::to_string(m_.size()));
+  if (t < 0) throw std::runtime_error("optimiser step count " + std::to_string(t) + " is negative");
+  t_ = t;
+  m_ = std::move(m);
+  v_ = std::move(v);
 }
 
 void AdamW::step(ParamStore& ps) {

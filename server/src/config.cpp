@@ -1,7 +1,10 @@
 #include "insightmap/server/config.hpp"
 
+#include "insightmap/data/corpus.hpp"
+
 #include <fstream>
 #include <set>
+#include <sstream>
 #include <stdexcept>
 
 namespace insightmap::server {
@@ -75,6 +78,7 @@ nlohmann::json ServerConfig::to_json() const {
             {"map_px", session.map_px},
             {"map_extent_m", session.map_extent_m},
             {"voxel_size", session.voxel_size},
+            {"map_variant", tasks::map_variant_name(session.map_variant)},
             {"floor_z", session.floor_z},
             {"max_steps", session.max_steps}}},
           {"scene",
@@ -119,8 +123,13 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   if (j.contains("session")) {
     const auto& s = j.at("session");
     reject_unknown(s, {"max_sessions", "idle_timeout_ms", "max_history_views", "history_gamma", "view_px", "map_px",
-                       "map_extent_m", "voxel_size", "floor_z", "max_steps"},
+                       "map_extent_m", "voxel_size", "floor_z", "max_steps", "map_variant"},
                    "session.");
+    if (s.contains("map_variant")) {
+      if (!s["map_variant"].is_string())
+        throw std::invalid_argument("session.map_variant must be a string, got " + s["map_variant"].dump());
+      c.session.map_variant = tasks::parse_map_variant(s["map_variant"].get<std::string>());
+    }
     take(s, "max_sessions", c.session.max_sessions, "session.");
     take(s, "idle_timeout_ms", c.session.idle_timeout_ms, "session.");
     take(s, "max_history_views", c.session.max_history_views, "session.");
@@ -159,6 +168,44 @@ ServerConfig ServerConfig::load(const std::string& path) {
   } catch (const std::exception& e) {
     throw std::runtime_error("server config '" + path + "': " + e.what());
   }
+}
+
+std::vector<std::string> apply_checkpoint_corpus(ServerConfig& config) {
+  std::vector<std::string> changed;
+  const nlohmann::json corpus = data::read_checkpoint_corpus(config.checkpoint);
+  if (corpus.is_null()) return changed;
+  data::NavConfig nav;
+  data::StaticConfig statics;
+  try {
+    data::apply_corpus_settings(corpus, nav, statics);
+  } catch (const std::exception& e) {
+    throw std::runtime_error("checkpoint '" + config.checkpoint + "': " + data::kCheckpointCorpusFile + ": " + e.what());
+  }
+  auto set = [&](const char* name, auto& field, auto value) {
+    using T = std::decay_t<decltype(field)>;
+    if (field == static_cast<T>(value)) return;
+    field = static_cast<T>(value);
+    std::ostringstream os;
+    os << name << "=" << value;
+    changed.push_back(os.str());
+  };
+  SessionConfig& s = config.session;
+  set("session.max_history_views", s.max_history_views, nav.max_history_views);
+  set("session.history_gamma", s.history_gamma, nav.history_gamma);
+  set("session.view_px", s.view_px, nav.view_px);
+  set("session.map_px", s.map_px, nav.map_px);
+  set("session.map_extent_m", s.map_extent_m, nav.map_extent_m);
+  set("session.voxel_size", s.voxel_size, nav.voxel_size);
+  if (s.map_variant != nav.map_variant) {
+    s.map_variant = nav.map_variant;
+    changed.push_back(std::string("session.map_variant=") + tasks::map_variant_name(nav.map_variant));
+  }
+  SceneConfig& sc = config.scene;
+  set("scene.view_px", sc.view_px, statics.view_px);
+  set("scene.map_px", sc.map_px, statics.map_px);
+  set("scene.voxel_size", sc.voxel_size, statics.voxel_size);
+  config.validate();
+  return changed;
 }
 
 }  // namespace insightmap::server

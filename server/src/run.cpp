@@ -75,6 +75,11 @@ int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::str
     if (!log_level.empty()) config.log_level = log_level;
     config.validate();
     set_log_level(config.log_level);
+    const auto changed = apply_checkpoint_corpus(config);
+    if (!changed.empty()) {
+      nlohmann::json list = changed;
+      log_event("info", "checkpoint_corpus_settings", {{"checkpoint", config.checkpoint}, {"applied", list}});
+    }
   } catch (const std::exception& e) {
     std::cerr << "insightmapd: " << e.what() << "\n";
     return 1;

@@ -86,7 +86,7 @@ tasks::NavMemoryConfig memory_config(const SessionConfig& sc) {
   m.tsdf = data::corpus_tsdf_config(nav.voxel_size);
   m.tsdf.num_threads = 1;  // endpoint threads already run sessions in parallel
   m.history = tasks::HistorySamplerConfig{nav.max_history_views, nav.history_gamma};
-  m.map_variant = nav.map_variant;
+  m.map_variant = sc.map_variant;
   return m;
 }
 }  // namespace

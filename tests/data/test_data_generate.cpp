@@ -14,6 +14,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <map>
@@ -415,4 +416,51 @@ TEST(DataGenerate, CorpusIsDeterministicForASeedWhateverTheWorkers) {
                                                         d.get_meta(i)["meta"] != a.get_meta(i)["meta"];
   EXPECT_TRUE(differs) << "another seed gave the same corpus";
   fs::remove_all(base);
+}
+
+// What a trained checkpoint records (corpus.json = CorpusConfig::to_json) is what evaluation and
+// serving read back: every input-shaping field survives the round trip, and a mistyped one is named.
+TEST(DataGenerate, CorpusSettingsRoundTripThroughTheCheckpointRecord) {
+  data::CorpusConfig c;
+  c.nav.current_px = 56;
+  c.nav.view_px = 28;
+  c.nav.map_px = 48;
+  c.nav.map_extent_m = 12.0f;
+  c.nav.max_history_views = 4;
+  c.nav.history_gamma = 1.5f;
+  c.nav.voxel_size = 0.1f;
+  c.nav.map_variant = tasks::MapVariant::unnumbered;
+  c.statics.view_px = 24;
+  c.statics.map_px = 40;
+  c.statics.qa_views = 6;
+  c.statics.grounding_views = 4;
+  data::NavConfig nav;
+  data::StaticConfig st;
+  const auto applied = data::apply_corpus_settings(c.to_json(), nav, st);
+  EXPECT_EQ(nav.current_px, 56);
+  EXPECT_EQ(nav.view_px, 28);
+  EXPECT_EQ(nav.map_px, 48);
+  EXPECT_FLOAT_EQ(nav.map_extent_m, 12.0f);
+  EXPECT_EQ(nav.max_history_views, 4);
+  EXPECT_FLOAT_EQ(nav.history_gamma, 1.5f);
+  EXPECT_FLOAT_EQ(nav.voxel_size, 0.1f);
+  EXPECT_EQ(nav.map_variant, tasks::MapVariant::unnumbered);
+  EXPECT_EQ(st.view_px, 24);
+  EXPECT_EQ(st.map_px, 40);
+  EXPECT_EQ(st.qa_views, 6);
+  EXPECT_EQ(st.grounding_views, 4);
+  EXPECT_NE(std::find(applied.begin(), applied.end(), "nav.view_px"), applied.end());
+  EXPECT_NE(std::find(applied.begin(), applied.end(), "static.map_variant"), applied.end());
+  // Nothing recorded: nothing applied, defaults kept.
+  data::NavConfig nav2;
+  EXPECT_TRUE(data::apply_corpus_settings(nlohmann::json(), nav2, st).empty());
+  EXPECT_EQ(nav2.view_px, data::NavConfig{}.view_px);
+  nlohmann::json bad = c.to_json();
+  bad["nav"]["view_px"] = "wide";
+  try {
+    data::apply_corpus_settings(bad, nav, st);
+    FAIL() << "a mistyped field must be an error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("nav.view_px"), std::string::npos) << e.what();
+  }
 }

@@ -43,11 +43,12 @@ if(TARGET insightmapd)
     DEPS insightmap_server_testing insightmap::tasks
     LABELS integration
     # The batch-QA case runs 100 questions twice (with and without the prefix cache) on the real
-    # model: minutes on 2 cores, so it is its own ctest under the slow label.
+    # model (19 s on the idle 2-core machine); it is its own ctest so it reports its own time and
+    # prints the wall-time ratio ([bagel-batch-qa] line).
     ARGS --gtest_filter=-BagelE2E.BatchQaComputesTheScenePrefixOnce
     TIMEOUT 400)
   add_test(NAME test_bagel_e2e_batch_qa COMMAND test_bagel_e2e --gtest_filter=BagelE2E.BatchQaComputesTheScenePrefixOnce)
-  set_tests_properties(test_bagel_e2e_batch_qa PROPERTIES LABELS slow TIMEOUT 1800)
+  set_tests_properties(test_bagel_e2e_batch_qa PROPERTIES LABELS integration TIMEOUT 900)
   target_compile_definitions(test_bagel_e2e PRIVATE
     INSIGHTMAPD_BINARY="$<TARGET_FILE:insightmapd>"
     INSIGHTMAP_RANDOM_MODEL_CONFIG="${CMAKE_SOURCE_DIR}/configs/server/random-tiny-model.json")

@@ -7,8 +7,13 @@
 
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <algorithm>
 #include <atomic>
 #include <condition_variable>
+#include <filesystem>
+#include <fstream>
 #include <mutex>
 #include <thread>
 
@@ -302,4 +307,38 @@ TEST(ServerConfig, DefaultFileLoadsAndUnknownKeysAreErrors) {
   ServerConfig bad;
   bad.qos = "carrier-pigeon";
   EXPECT_THROW(bad.validate(), std::invalid_argument);
+}
+
+// A trained checkpoint's corpus.json decides the session/scene inputs (what the model was trained
+// on); a checkpoint without one keeps the config; a broken one is an error naming the file.
+TEST(ServerConfig, CheckpointCorpusSettingsReplaceTheSessionInputs) {
+  const auto dir = std::filesystem::temp_directory_path() / ("im-ckpt-corpus-" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  ServerConfig c;
+  c.checkpoint = dir.string();
+  EXPECT_TRUE(apply_checkpoint_corpus(c).empty());
+  {
+    std::ofstream out(dir / "corpus.json");
+    out << R"({"nav": {"view_px": 28, "map_px": 64, "max_history_views": 4, "map_variant": "unnumbered"},
+               "static": {"view_px": 24}})";
+  }
+  const auto changed = apply_checkpoint_corpus(c);
+  EXPECT_EQ(c.session.view_px, 28);
+  EXPECT_EQ(c.session.max_history_views, 4u);
+  EXPECT_EQ(c.session.map_variant, insightmap::tasks::MapVariant::unnumbered);
+  EXPECT_EQ(c.scene.view_px, 24);
+  EXPECT_NE(std::find(changed.begin(), changed.end(), "session.view_px=28"), changed.end());
+  EXPECT_NE(std::find(changed.begin(), changed.end(), "session.map_variant=unnumbered"), changed.end());
+  EXPECT_EQ(ServerConfig::from_json(c.to_json()).session.map_variant, insightmap::tasks::MapVariant::unnumbered);
+  {
+    std::ofstream out(dir / "corpus.json");
+    out << R"({"nav": {"view_px": 1}})";
+  }
+  try {
+    apply_checkpoint_corpus(c);
+    FAIL() << "an invalid recorded value must be an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("corpus.json"), std::string::npos) << e.what();
+  }
+  std::filesystem::remove_all(dir);
 }

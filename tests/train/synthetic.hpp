@@ -2,6 +2,7 @@
 // A small synthetic corpus for the trainer's tests: navigation and QA examples with random
 // pixels, valid for tasks::layout_* (labels 1..n, maps drawn 'full' with those labels), written
 // with the real shard writer and manifest. Seconds to build, so unit tests need no simulator.
+#include "insightmap/data/corpus.hpp"
 #include "insightmap/data/shard.hpp"
 
 #include <opencv2/core.hpp>
@@ -63,7 +64,8 @@ inline void write_synthetic_corpus(const std::string& dir, std::size_t count) {
     index += data::task_code(ex.task);
   }
   w.finish();
-  data::write_manifest(dir, {data::ShardSummary{name, count, index}}, {{"seed", 0}});
+  // Recorded like the builder's manifest, so checkpoints carry it as corpus.json.
+  data::write_manifest(dir, {data::ShardSummary{name, count, index}}, {{"seed", 0}, {"config", data::CorpusConfig{}.to_json()}});
 }
 
 // A train config (JSON) for the micro model on that corpus: tiny sizes, every stage short.

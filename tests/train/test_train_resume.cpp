@@ -4,6 +4,7 @@
 // mismatched checkpoint is refused with a message naming the problem.
 #include "synthetic.hpp"
 
+#include "insightmap/data/corpus.hpp"
 #include "insightmap/model/bagel.hpp"
 #include "insightmap/train/trainer.hpp"
 
@@ -68,8 +69,15 @@ TEST(TrainerResume, InterruptedRunEndsBitIdenticalToUninterrupted) {
   Trainer full(full_cfg, log, quiet);
   const std::string full_end = full.run();
   EXPECT_EQ(fs::path(full_end).filename(), "final");
-  for (const char* f : {"config.json", "model.safetensors", "ae.safetensors", "tokenizer.json"})
+  for (const char* f : {"config.json", "model.safetensors", "ae.safetensors", "tokenizer.json", "task.json",
+                        "corpus.json", "trainer_state.json"})
     EXPECT_TRUE(fs::exists(tmp.path / "full" / "final" / f)) << f;
+  {
+    // The servable model carries the settings its corpus was built with, as the manifest has them.
+    std::ifstream man(full_cfg.corpus.dir + "/manifest.json");
+    const nlohmann::json manifest = nlohmann::json::parse(man);
+    EXPECT_EQ(data::read_checkpoint_corpus((tmp.path / "full" / "final").string()), manifest.at("config"));
+  }
   EXPECT_TRUE(fs::exists(tmp.path / "full" / "loss.png"));
   // metrics: one record per optimiser step of nav and joint
   std::ifstream m(tmp.path / "full" / "metrics.jsonl");

@@ -1,5 +1,5 @@
-// Unit tests of train/: config parsing and validation, the lr schedule, the optimiser (same update
-// as model::AdamW, state restore), the mixture stream (deterministic, weights, resumable) and the
+// Unit tests of train/: config parsing and validation, the lr schedule, the optimiser's state
+// restore, the mixture stream (deterministic, weights, resumable) and the
 // loss-curve figure.
 #include "insightmap/train/config.hpp"
 #include "insightmap/train/mixture.hpp"
@@ -100,34 +100,27 @@ TEST(Schedule, WarmupThenCosineToTheFloor) {
   for (int s = 10; s < 99; ++s) EXPECT_GE(lr_at(s, 100, peak, 10, 0.1f), lr_at(s + 1, 100, peak, 10, 0.1f));
 }
 
-TEST(Optimiser, SameUpdateAsModelAdamWAndRestorable) {
-  model::ParamStore a, b;
-  for (auto* ps : {&a, &b}) {
-    ps->declare("w", {4, 3});
-    ps->declare("bias", {3});
-    ps->declare("frozen", {2}, false);
-    ps->finalize();
-  }
+TEST(Optimiser, RestoredStateStepsLikeTheOriginal) {
+  model::ParamStore b;
+  b.declare("w", {4, 3});
+  b.declare("bias", {3});
+  b.declare("frozen", {2}, false);
+  b.finalize();
   std::mt19937 rng(1);
   std::normal_distribution<float> n(0, 1);
-  for (auto& v : a.values()) v = n(rng);
-  b.values() = a.values();
+  for (auto& v : b.values()) v = n(rng);
+  const float frozen0 = b.vec(b.at("frozen"))[0];
   model::AdamWConfig cfg;
   cfg.lr = 1e-2f;
   cfg.weight_decay = 0.1f;
   cfg.decay_1d = false;
-  model::AdamW ref(a, cfg);
   AdamW mine(b, cfg);
   for (int step = 0; step < 4; ++step) {
-    for (size_t i = 0; i < a.grads().size(); ++i) a.grads()[i] = b.grads()[i] = n(rng);
-    ref.step(a);
+    for (auto& g : b.grads()) g = n(rng);
     mine.step(b);
   }
-  EXPECT_EQ(a.values(), b.values());  // bit-identical
-  EXPECT_EQ(ref.first_moment(), mine.first_moment());
-  // the frozen tensor never moved
-  EXPECT_EQ(a.vec(a.at("frozen"))[0], b.vec(b.at("frozen"))[0]);
-  // restoring the state and stepping equals stepping the original
+  EXPECT_EQ(b.vec(b.at("frozen"))[0], frozen0);  // the frozen tensor never moved
+  // restoring the state and stepping equals stepping the original, bit for bit
   AdamW copy(b, cfg);
   copy.set_state(mine.steps(), mine.first_moment(), mine.second_moment());
   model::ParamStore c = b;
@@ -135,7 +128,9 @@ TEST(Optimiser, SameUpdateAsModelAdamWAndRestorable) {
   mine.step(b);
   copy.step(c);
   EXPECT_EQ(b.values(), c.values());
+  EXPECT_EQ(copy.steps(), 5);
   EXPECT_THROW(copy.set_state(1, std::vector<float>(3), std::vector<float>(3)), std::runtime_error);
+  EXPECT_THROW(copy.set_state(-1, mine.first_moment(), mine.second_moment()), std::runtime_error);
 }
 
 TEST(Mixture, DeterministicWeightedAndResumable) {

@@ -26,6 +26,13 @@ using nlohmann::json;
 
 namespace {
 
+// Into a checkpoint's temporary directory (save_checkpoint renames the whole directory into place).
+void write_json_file(const std::string& path, const json& j) {
+  std::ofstream out(path);
+  out << j.dump(1) << "\n";
+  if (!out) throw std::runtime_error("cannot write " + path);
+}
+
 volatile std::sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
 
@@ -107,6 +114,16 @@ void Trainer::prepare_corpus() {
     d.barrier();
   }
   corpus_ = std::make_unique<data::Dataset>(cfg_.corpus.dir);
+  {
+    std::ifstream in(manifest);
+    json m;
+    try {
+      in >> m;
+    } catch (const std::exception& e) {
+      throw std::runtime_error("corpus manifest '" + manifest + "' is not valid JSON: " + e.what());
+    }
+    corpus_settings_ = m.value("config", json::object());
+  }
   // Held-out examples: those of validation scenes (split != train), in corpus order, round-robin
   // over the tasks so every metric gets examples.
   std::map<std::string, std::vector<std::size_t>> by_task;
@@ -213,6 +230,9 @@ void Trainer::write_checkpoint(const std::string& name, const AdamW* opt) {
                       model_->save(tmp);
                       vae_->save(tmp + "/ae.safetensors");
                       tok_->save(tmp + "/tokenizer.json");
+                      // What serving and evaluation need to build inputs as training did.
+                      write_json_file(tmp + "/task.json", tasks::task_config_to_json(task_cfg_));
+                      write_json_file(tmp + "/" + data::kCheckpointCorpusFile, corpus_settings_);
                     });
     mark_latest(cfg_.output, dir, name.rfind("step-", 0) == 0 ? cfg_.keep_checkpoints : 1 << 20);
     last_checkpoint_ = dir;
@@ -248,7 +268,8 @@ std::string Trainer::run() {
       std::error_code ec;
       fs::remove_all(final_dir, ec);
       fs::create_directories(final_dir, ec);
-      for (const char* f : {"config.json", "model.safetensors", "ae.safetensors", "tokenizer.json"}) {
+      for (const char* f : {"config.json", "model.safetensors", "ae.safetensors", "tokenizer.json", "task.json",
+                            data::kCheckpointCorpusFile, "trainer_state.json"}) {
         fs::copy_file(checkpoint_dir("final") + "/" + f, final_dir + "/" + f, fs::copy_options::overwrite_existing, ec);
         if (ec) throw std::runtime_error("cannot copy " + std::string(f) + " to '" + final_dir + "': " + ec.message());
       }

@@ -41,6 +41,21 @@ struct CorpusConfig {
   nlohmann::json to_json() const;  // written into the manifest under "config"
 };
 
+// The file a checkpoint trained by insightmap-train carries: its corpus' CorpusConfig::to_json(),
+// so evaluation and serving build inputs exactly as the training examples were built.
+inline constexpr const char* kCheckpointCorpusFile = "corpus.json";
+
+// Applies the input settings recorded in `corpus_config` (CorpusConfig::to_json(): the manifest's
+// "config" or a checkpoint's corpus.json) onto `nav` and `statics`: every present nav/static field
+// that shapes the model's inputs (image and map sizes, extents, history, voxel sizes, map variant,
+// episode lengths). Returns the fields taken, as "nav.view_px", ...; throws std::invalid_argument
+// naming a field of the wrong type. Validates both configs afterwards.
+std::vector<std::string> apply_corpus_settings(const nlohmann::json& corpus_config, NavConfig& nav,
+                                               StaticConfig& statics);
+// DIR/corpus.json parsed, or null when the file does not exist; throws std::runtime_error naming
+// the path when it exists but is not valid JSON.
+nlohmann::json read_checkpoint_corpus(const std::string& checkpoint_dir);
+
 struct SceneQuota {
   std::uint64_t scene_seed = 0;
   int nav = 0, qa = 0, sqa = 0, ground = 0;

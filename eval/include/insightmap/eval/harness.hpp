@@ -83,7 +83,8 @@ tasks::NavMemoryConfig memory_config_for(const data::NavConfig& nav);
 
 // A checkpoint directory loaded for evaluation: config.json + model.safetensors (Bagel::load),
 // tokenizer.json, ae.safetensors. The TaskConfig is, in order: `task_config_path` (TaskConfig
-// JSON), trainer_state.json's train_config.task, the defaults; then task_config_for_model().
+// JSON), the checkpoint's task.json, trainer_state.json's train_config.task, the defaults; then
+// task_config_for_model() (the order insightmapd uses).
 struct LoadedModel {
   LoadedModel(const std::string& dir, const std::string& task_config_path = "");
   std::string dir;
@@ -93,12 +94,12 @@ struct LoadedModel {
   tasks::TaskConfig task;
   nlohmann::json train_config;  // trainer_state.json's train_config, or null
   nlohmann::json train_state;   // the whole trainer_state.json, or null
+  nlohmann::json corpus;        // corpus.json: the training corpus' CorpusConfig::to_json(), or null
 };
 
-// Takes the corpus settings a checkpoint was trained on (trainer_state.json's
-// train_config.corpus.build.nav / .static, keys of data::CorpusConfig::to_json) into `config.nav` /
-// `config.statics`, and the map variant of `task` into both, so the evaluated inputs are drawn as
-// the training inputs were. Unknown or absent keys keep the defaults. Returns the keys applied.
+// Takes the corpus settings a checkpoint was trained on (its corpus.json, data::apply_corpus_settings)
+// into `config.nav` / `config.statics`, and the map variant of `task` into both, so the evaluated
+// inputs are drawn as the training inputs were. Absent keys keep the defaults. Returns the keys applied.
 std::vector<std::string> apply_checkpoint_settings(const LoadedModel& model, HarnessConfig& config);
 
 // One generated scene of the benchmark.

@@ -29,6 +29,9 @@ class AdamW {
   AdamWConfig& config() { return cfg_; }
   const std::vector<float>& first_moment() const { return m_; }
   const std::vector<float>& second_moment() const { return v_; }
+  // Restores a saved state (step count and both moments, e.g. for a resumed training run);
+  // throws std::runtime_error when the sizes differ from the store's or t < 0.
+  void set_state(int t, std::vector<float> m, std::vector<float> v);
 
  private:
   AdamWConfig cfg_;

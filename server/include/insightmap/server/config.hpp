@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include <string>
+#include <vector>
 
 namespace insightmap::server {
 
@@ -33,5 +34,13 @@ struct ServerConfig {
   static ServerConfig from_json(const nlohmann::json& j);
   static ServerConfig load(const std::string& path);  // throws std::runtime_error naming the file
 };
+
+// A checkpoint trained by insightmap-train records the settings its corpus was built with
+// (corpus.json). The input-shaping ones replace session.* (history views, view/map pixels, map
+// extent, voxel size, history gamma, map variant) and scene.* (view/map pixels, voxel size), so a
+// robot's inputs are drawn exactly as the training examples were. Returns "session.view_px=28"-style
+// entries for what changed; nothing without corpus.json. Throws std::runtime_error naming the file
+// when it is unreadable or a value is invalid.
+std::vector<std::string> apply_checkpoint_corpus(ServerConfig& config);
 
 }  // namespace insightmap::server

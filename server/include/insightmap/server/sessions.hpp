@@ -13,6 +13,7 @@
 #pragma once
 
 #include "insightmap/server/model_request.hpp"
+#include "insightmap/tasks/config.hpp"
 
 #include <Eigen/Geometry>
 #include <opencv2/core/mat.hpp>
@@ -41,6 +42,9 @@ struct SessionConfig {
   float voxel_size = 0.08f;             // TSDF voxel (metres)
   float floor_z = 0.0f;                 // world z of the floor the robot drives on
   std::size_t max_steps = 500;
+  // Markers drawn on the local map (paper Table 3: blank / unnumbered / full); must be the variant
+  // the checkpoint was trained with (apply_checkpoint_corpus sets it from corpus.json).
+  tasks::MapVariant map_variant = tasks::MapVariant::full;
   void validate() const;  // throws std::invalid_argument naming the field
 };
 

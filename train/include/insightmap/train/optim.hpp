@@ -1,16 +1,8 @@
 #pragma once
-// The trainer's optimiser: AdamW with the exact update of model::AdamW (torch.optim.AdamW,
-// decoupled decay), but with its state (step count, both moments) exported and restored, which
-// --resume needs; and the learning-rate schedule (linear warm-up, cosine decay).
-//   m = b1 m + (1-b1) g;  v = b2 v + (1-b2) g^2;  p *= 1 - lr*wd;
-//   p -= lr * (m / (1-b1^t)) / (sqrt(v / (1-b2^t)) + eps)
-// Frozen parameters (ParamInfo::trainable == false) are skipped: no update, no decay.
+// The trainer's optimiser: model::AdamW (torch.optim.AdamW update, state export/restore for
+// --resume), and the learning-rate schedule (linear warm-up, cosine decay).
 
 #include "insightmap/model/adamw.hpp"
-#include "insightmap/model/param_store.hpp"
-
-#include <cstdint>
-#include <vector>
 
 namespace insightmap::train {
 
@@ -21,22 +13,6 @@ namespace insightmap::train {
 // so the last step of the stage runs at peak * min_ratio.
 float lr_at(int step, int total, float peak, int warmup, float min_ratio);
 
-class AdamW {
- public:
-  AdamW(const model::ParamStore& ps, const model::AdamWConfig& cfg);
-  // One update from the gradients in `ps` (left as they are) at learning rate cfg.lr.
-  void step(model::ParamStore& ps);
-  int steps() const { return t_; }
-  model::AdamWConfig& config() { return cfg_; }
-  const std::vector<float>& first_moment() const { return m_; }
-  const std::vector<float>& second_moment() const { return v_; }
-  // Restores a saved state; throws std::runtime_error if the sizes differ from the store's.
-  void set_state(int t, std::vector<float> m, std::vector<float> v);
-
- private:
-  model::AdamWConfig cfg_;
-  std::vector<float> m_, v_;
-  int t_ = 0;
-};
+using AdamW = model::AdamW;
 
 }  // namespace insightmap::train
