@@ -47,7 +47,7 @@ int main(int argc, char** argv) {
       model = std::make_unique<ie::LoadedModel>(checkpoint, task_config);
       const auto applied = ie::apply_checkpoint_settings(*model, cfg);
       std::cerr << "checkpoint " << checkpoint << ": map variant " << insightmap::tasks::map_variant_name(model->task.map_variant)
-                << ", " << applied.size() << " corpus settings from trainer_state.json\n";
+                << ", " << applied.size() << " corpus settings from corpus.json\n";
     }
     cfg.validate();
     const ie::HarnessResult r = ie::run_harness(cfg, model.get(), [](const std::string& s) { std::cerr << s << "\n"; });
