@@ -1,6 +1,7 @@
 #include "insightmap/clients/robot.hpp"
 
 #include "insightmap/clients/stats.hpp"
+#include "insightmap/data/corpus.hpp"
 #include "insightmap/spatial/procedural.hpp"
 #include "insightmap/tasks/actions.hpp"
 
@@ -174,40 +175,13 @@ eval::NavDecision RemoteNavPolicy::act(const eval::NavStepInput& in) {
 }
 
 std::vector<std::string> apply_checkpoint_nav_settings(const std::string& dir, eval::HarnessConfig& bench) {
-  std::vector<std::string> applied;
-  const std::filesystem::path path = std::filesystem::path(dir) / "trainer_state.json";
-  if (!std::filesystem::exists(path)) return applied;
-  nlohmann::json state;
+  // The same reader insightmap-eval and insightmapd use (data::apply_corpus_settings).
+  const nlohmann::json corpus = data::read_checkpoint_corpus(dir);
   try {
-    std::ifstream f(path);
-    state = nlohmann::json::parse(f);
-  } catch (const std::exception& e) {
-    throw std::runtime_error(path.string() + ": " + e.what());
+    return data::apply_corpus_settings(corpus, bench.nav, bench.statics);
+  } catch (const std::invalid_argument& e) {
+    throw std::runtime_error(dir + "/" + data::kCheckpointCorpusFile + ": " + e.what());
   }
-  const nlohmann::json tc = state.value("train_config", nlohmann::json::object());
-  if (!tc.is_object() || !tc.contains("corpus") || !tc["corpus"].is_object()) return applied;
-  const nlohmann::json nav = tc["corpus"].value("build", nlohmann::json::object()).value("nav", nlohmann::json::object());
-  auto take = [&](const char* key, auto& field) {
-    if (nav.is_object() && nav.contains(key) && nav[key].is_number()) {
-      field = nav[key].get<std::decay_t<decltype(field)>>();
-      applied.push_back(std::string("nav.") + key);
-    }
-  };
-  // The nav keys of eval::apply_checkpoint_settings (eval/src/harness.cpp), in its order.
-  data::NavConfig& n = bench.nav;
-  take("current_px", n.current_px);
-  take("view_px", n.view_px);
-  take("map_px", n.map_px);
-  take("map_extent_m", n.map_extent_m);
-  take("hfov_deg", n.hfov_deg);
-  take("min_geodesic", n.min_geodesic);
-  take("max_geodesic", n.max_geodesic);
-  take("max_history_views", n.max_history_views);
-  take("history_gamma", n.history_gamma);
-  take("voxel_size", n.voxel_size);
-  take("long_fraction", n.long_fraction);
-  n.validate();
-  return applied;
 }
 
 std::vector<eval::BenchScene> make_robot_scenes(const eval::HarnessConfig& bench) {

@@ -39,7 +39,7 @@ int main(int argc, char** argv) {
   app.add_option("--retries", co.retries, "resends of a timed-out request (same id)")->check(CLI::NonNegativeNumber);
   app.add_option("--discovery-ms", discovery_ms, "how long to wait for a server")->check(CLI::PositiveNumber);
   app.add_option("--checkpoint", checkpoint,
-                 "checkpoint the server serves: its trainer_state.json's corpus nav settings draw the episodes, "
+                 "checkpoint the server serves: its corpus.json settings draw the episodes, "
                  "as insightmap-eval does");
   app.add_option("--trajectory-png", trajectory_png, "write the first episode's path over a top-down scene view");
   app.add_option("--metrics-json", metrics_json, "write per-episode metrics (insightmap-score nav format)");

@@ -70,11 +70,11 @@ class RemoteNavPolicy : public eval::NavPolicy {
   std::chrono::steady_clock::time_point last_step_{};
 };
 
-// insightmap-eval draws its episodes with the corpus navigation settings the checkpoint was trained
-// on (eval::apply_checkpoint_settings: trainer_state.json's train_config.corpus.build.nav). This
-// applies the same numeric nav keys from `checkpoint_dir`/trainer_state.json to `bench.nav` without
-// loading weights, so the robot draws the same episodes. A missing file or section applies nothing.
-// Returns the keys applied; throws std::runtime_error naming the file when it is not valid JSON.
+// insightmap-eval draws its episodes with the corpus settings the checkpoint was trained on (its
+// corpus.json, eval::apply_checkpoint_settings). This applies the same settings to `bench.nav` /
+// `bench.statics` through data::apply_corpus_settings without loading weights, so the robot draws
+// the same episodes. A missing corpus.json applies nothing. Returns the keys applied; throws
+// std::runtime_error naming the file when it is not valid JSON or holds a bad value.
 std::vector<std::string> apply_checkpoint_nav_settings(const std::string& checkpoint_dir, eval::HarnessConfig& bench);
 
 // The benchmark scenes (with their navigation episodes) of `config.bench`, as insightmap-eval draws them.
