@@ -7,6 +7,7 @@
 
 #include <filesystem>
 #include <iostream>
+#include <map>
 
 namespace ie = insightmap::eval;
 
@@ -25,6 +26,7 @@ int main(int argc, char** argv) {
   app.add_option("--scene-seeds", scene_seeds, "A-B: freshly generated scenes instead of a split");
   app.add_option("--threads", cfg.threads, "scenes evaluated in parallel")->check(CLI::Range(1, 256));
   app.add_option("--seed", cfg.seed, "benchmark seed");
+  app.add_option("--max-steps", cfg.max_low_steps, "low-level step limit per episode (VLN-CE: 500)")->check(CLI::PositiveNumber);
   app.add_option("--task-config", task_config, "TaskConfig JSON used for every checkpoint without trainer_state.json");
   CLI11_PARSE(app, argc, argv);
   try {
@@ -32,13 +34,23 @@ int main(int argc, char** argv) {
     if (!scene_seeds.empty()) cfg.scene_seeds = ie::parse_scene_seeds(scene_seeds);
     const auto entries = ie::parse_checkpoint_list(list);
     std::vector<ie::AblationRun> runs;
+    // One checkpoint may fill several cells (A3 = B3 = C4): the same episodes give the same result,
+    // so each directory is evaluated once.
+    std::map<std::string, nlohmann::json> done;
     for (const auto& [name, dir] : entries) {
       ie::LoadedModel model(dir, task_config);
+      const std::string key = std::filesystem::weakly_canonical(dir).string();
+      if (auto it = done.find(key); it != done.end()) {
+        std::cerr << "== " << name << " (" << dir << "): same checkpoint as an earlier entry\n";
+        runs.push_back({name, dir, it->second, model.train_state});
+        continue;
+      }
       ie::HarnessConfig c = cfg;
       ie::apply_checkpoint_settings(model, c);
       std::cerr << "== " << name << " (" << dir << ")\n";
       const ie::HarnessResult r = ie::run_harness(c, &model, [](const std::string& s) { std::cerr << s << "\n"; });
       ie::write_report(r, (std::filesystem::path(out) / name).string());
+      done[key] = r.metrics;
       runs.push_back({name, dir, r.metrics, model.train_state});
     }
     const nlohmann::json tables = ie::ablation_json(runs, cfg.split_label());
