@@ -50,3 +50,34 @@ TEST(Dagger, UntrainedPolicyIsRelabelledByTheExpert) {
   }
   fs::remove_all(dir);
 }
+
+// B1 (blank input map): the policy reads the blank canvas the trainer feeds it, while the relabelled
+// target m_{t+1} stays the real map, as the corpus' targets are; the trainer lays the records out.
+TEST(Dagger, BlankMapAblationRecordsBlankInputsAndRealTargets) {
+  const fs::path dir = fs::temp_directory_path() / ("train_dagger_b1_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fixtures::write_synthetic_corpus((dir / "corpus").string(), 24);
+  auto j = fixtures::micro_train_config((dir / "corpus").string(), (dir / "out").string());
+  j["vae"]["steps"] = 0;
+  j["dagger"] = {{"episodes", 1}, {"max_steps", 3}, {"scene_first", 0}, {"scene_last", 0}, {"seed", 5}};
+  j["corpus"]["build"] = {{"nav_current_px", 56}, {"nav_view_px", 28}, {"nav_max_history_views", 4}};
+  j["task"]["map_variant"] = "blank";
+  const TrainConfig cfg = TrainConfig::from_json(j);
+  std::ostringstream log;
+  RunOptions o;
+  o.progress = false;
+  Trainer t(cfg, log, o);
+  const tasks::TaskConfig task = tasks::task_config_for_model(cfg.task, t.model().cfg);
+  ASSERT_EQ(task.map_variant, tasks::MapVariant::blank);
+  const DaggerReport r = run_dagger(cfg, t.model(), t.vae(), t.tokenizer(), task, (dir / "dagger").string(), log);
+  ASSERT_GT(r.errors, 0);
+  data::Dataset agg((dir / "dagger").string());
+  for (std::size_t i = 0; i < agg.size(); ++i) {
+    const data::Example ex = agg.get(i);
+    EXPECT_EQ(ex.map.variant, tasks::MapVariant::blank);
+    EXPECT_EQ(cv::countNonZero(ex.map.rgb.reshape(1) != 255), 0) << "the input map must be the blank canvas";
+    EXPECT_GT(cv::countNonZero(ex.target_map.reshape(1) != 255), 0) << "the target map must show the scene";
+    EXPECT_TRUE(t.context_of(ex).has_targets());
+  }
+  fs::remove_all(dir);
+}

@@ -133,8 +133,10 @@ DaggerReport run_dagger(const TrainConfig& cfg, const model::Bagel& policy, cons
         ex.view_poses.push_back(poses[s]);
       }
       ex.current = obs.back().clone();
+      // The input map in the variant the policy reads (B1: the blank canvas the trainer also feeds);
+      // the target map m_{t+1} below in the corpus' own variant, as the corpus' targets are.
       const tasks::MapSpec spec = tasks::map_spec(ex.views, nc.map_variant);
-      ex.map = data::navigation_map(tsdf, now, traj, spec, nc);
+      ex.map = data::navigation_map(tsdf, now, traj, tasks::map_spec(ex.views, task.map_variant), nc);
       // The policy's answer, through the serving path.
       const tasks::Context c = data::to_context(ex, task, false);
       model::KvCache cache = model::make_cache(policy, 512);
