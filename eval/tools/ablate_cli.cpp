@@ -6,6 +6,7 @@
 #include <CLI/CLI.hpp>
 
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <map>
 
@@ -26,6 +27,10 @@ int main(int argc, char** argv) {
   app.add_option("--scene-seeds", scene_seeds, "A-B: freshly generated scenes instead of a split");
   app.add_option("--threads", cfg.threads, "scenes evaluated in parallel")->check(CLI::Range(1, 256));
   app.add_option("--seed", cfg.seed, "benchmark seed");
+  bool reuse = false;
+  app.add_flag("--reuse", reuse,
+               "take OUT/NAME/metrics.json from an earlier run with the same options instead of evaluating again "
+               "(resumes an interrupted sweep; its checkpoint must be the same directory)");
   app.add_option("--max-steps", cfg.max_low_steps, "low-level step limit per episode (VLN-CE: 500)")->check(CLI::PositiveNumber);
   app.add_option("--task-config", task_config, "TaskConfig JSON used for every checkpoint without trainer_state.json");
   CLI11_PARSE(app, argc, argv);
@@ -43,6 +48,23 @@ int main(int argc, char** argv) {
       if (auto it = done.find(key); it != done.end()) {
         std::cerr << "== " << name << " (" << dir << "): same checkpoint as an earlier entry\n";
         runs.push_back({name, dir, it->second, model.train_state});
+        continue;
+      }
+      const std::filesystem::path earlier = std::filesystem::path(out) / name / "metrics.json";
+      if (reuse && std::filesystem::exists(earlier)) {
+        std::ifstream in(earlier);
+        nlohmann::json m;
+        try {
+          in >> m;
+        } catch (const std::exception& e) {
+          throw std::runtime_error(earlier.string() + " is not valid JSON: " + e.what());
+        }
+        const std::string was = m.value("meta", nlohmann::json::object()).value("checkpoint", std::string());
+        if (std::filesystem::weakly_canonical(was).string() != key)
+          throw std::runtime_error(earlier.string() + " was made for checkpoint '" + was + "', not '" + dir + "'");
+        std::cerr << "== " << name << " (" << dir << "): reusing " << earlier.string() << "\n";
+        done[key] = m;
+        runs.push_back({name, dir, m, model.train_state});
         continue;
       }
       ie::HarnessConfig c = cfg;
