@@ -145,6 +145,21 @@ TEST(EvalCli, TinyCheckpointAndBaselinesOnSmallSplit) {
   EXPECT_EQ(tables["tables"]["C"].size(), 1u);
   EXPECT_TRUE(fs::is_regular_file(ab / "ablation.md"));
   EXPECT_TRUE(fs::is_regular_file(ab / "A1" / "metrics.json"));
+  // --reuse takes the earlier per-checkpoint report instead of evaluating again: same tables;
+  // a report made for another checkpoint directory is refused.
+  const std::string rlog = (root / "reuse.log").string();
+  ASSERT_EQ(run(kBin + "/insightmap-ablate --reuse --checkpoints A1=" + (root / "ckpt").string() + ",C4=" +
+                (root / "ckpt").string() + " --task-config " + (root / "task.json").string() +
+                " --scenes 1 --episodes 2 --out " + ab.string() + " > /dev/null 2> " + rlog),
+            0);
+  std::ifstream rl(rlog);
+  const std::string reuse_log((std::istreambuf_iterator<char>(rl)), std::istreambuf_iterator<char>());
+  EXPECT_NE(reuse_log.find("reusing"), std::string::npos) << reuse_log;
+  EXPECT_EQ(insightmap::eval::read_json_file((ab / "ablation.json").string()), tables);
+  fs::copy(root / "ckpt", root / "ckpt2", fs::copy_options::recursive);
+  EXPECT_NE(run(kBin + "/insightmap-ablate --reuse --checkpoints A1=" + (root / "ckpt2").string() + " --task-config " +
+                (root / "task.json").string() + " --scenes 1 --episodes 2 --out " + ab.string() + " > /dev/null 2>&1"),
+            0);
 
   // Bad input: a one-line reason and a non-zero exit.
   EXPECT_NE(run(kBin + "/insightmap-eval --out " + (root / "x").string() + " --baselines oracle 2> /dev/null"), 0);
