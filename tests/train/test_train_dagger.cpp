@@ -16,15 +16,24 @@ using namespace insightmap;
 using namespace insightmap::train;
 namespace fs = std::filesystem;
 
-TEST(Dagger, UntrainedPolicyIsRelabelledByTheExpert) {
-  const fs::path dir = fs::temp_directory_path() / ("train_dagger_" + std::to_string(::getpid()));
+namespace {
+// One DAgger episode of at most 3 steps on procedural scene 0, the micro model on a synthetic
+// corpus in `dir`, with the input map variant `map_variant`.
+TrainConfig dagger_config(const fs::path& dir, const char* map_variant) {
   fs::remove_all(dir);
   fixtures::write_synthetic_corpus((dir / "corpus").string(), 24);
   auto j = fixtures::micro_train_config((dir / "corpus").string(), (dir / "out").string());
   j["vae"]["steps"] = 0;
   j["dagger"] = {{"episodes", 1}, {"max_steps", 3}, {"scene_first", 0}, {"scene_last", 0}, {"seed", 5}};
   j["corpus"]["build"] = {{"nav_current_px", 56}, {"nav_view_px", 28}, {"nav_max_history_views", 4}};
-  const TrainConfig cfg = TrainConfig::from_json(j);
+  j["task"]["map_variant"] = map_variant;
+  return TrainConfig::from_json(j);
+}
+}  // namespace
+
+TEST(Dagger, UntrainedPolicyIsRelabelledByTheExpert) {
+  const fs::path dir = fs::temp_directory_path() / ("train_dagger_" + std::to_string(::getpid()));
+  const TrainConfig cfg = dagger_config(dir, "full");
   std::ostringstream log;
   RunOptions o;
   o.progress = false;
@@ -55,14 +64,7 @@ TEST(Dagger, UntrainedPolicyIsRelabelledByTheExpert) {
 // target m_{t+1} stays the real map, as the corpus' targets are; the trainer lays the records out.
 TEST(Dagger, BlankMapAblationRecordsBlankInputsAndRealTargets) {
   const fs::path dir = fs::temp_directory_path() / ("train_dagger_b1_" + std::to_string(::getpid()));
-  fs::remove_all(dir);
-  fixtures::write_synthetic_corpus((dir / "corpus").string(), 24);
-  auto j = fixtures::micro_train_config((dir / "corpus").string(), (dir / "out").string());
-  j["vae"]["steps"] = 0;
-  j["dagger"] = {{"episodes", 1}, {"max_steps", 3}, {"scene_first", 0}, {"scene_last", 0}, {"seed", 5}};
-  j["corpus"]["build"] = {{"nav_current_px", 56}, {"nav_view_px", 28}, {"nav_max_history_views", 4}};
-  j["task"]["map_variant"] = "blank";
-  const TrainConfig cfg = TrainConfig::from_json(j);
+  const TrainConfig cfg = dagger_config(dir, "blank");
   std::ostringstream log;
   RunOptions o;
   o.progress = false;
