@@ -142,7 +142,10 @@ std::vector<std::string> apply_corpus_settings(const nlohmann::json& corpus_conf
 }
 
 nlohmann::json read_checkpoint_corpus(const std::string& checkpoint_dir) {
-  const std::string path = checkpoint_dir + "/" + kCheckpointCorpusFile;
+  return read_json_or_null(checkpoint_dir + "/" + kCheckpointCorpusFile);
+}
+
+nlohmann::json read_json_or_null(const std::string& path) {
   std::ifstream in(path);
   if (!in) return nullptr;
   try {

@@ -146,17 +146,7 @@ tasks::NavMemoryConfig memory_config_for(const data::NavConfig& nav) {
 
 namespace {
 
-nlohmann::json read_json_or_null(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return nullptr;
-  try {
-    nlohmann::json j;
-    in >> j;
-    return j;
-  } catch (const std::exception& e) {
-    throw std::runtime_error(path + " is not valid JSON: " + e.what());
-  }
-}
+using data::read_json_or_null;
 
 std::string require_file(const std::string& dir, const std::string& name) {
   const std::string p = dir + "/" + name;
@@ -206,8 +196,6 @@ LoadedModel::LoadedModel(const std::string& d, const std::string& task_config_pa
 }
 
 std::vector<std::string> apply_checkpoint_settings(const LoadedModel& model, HarnessConfig& config) {
-  config.nav.map_variant = model.task.map_variant;
-  config.statics.map_variant = model.task.map_variant;
   std::vector<std::string> applied = data::apply_corpus_settings(model.corpus, config.nav, config.statics);
   // The task config decides the map variant the model reads; the corpus' must agree (checked by
   // run_harness), so the task's wins here.

@@ -114,16 +114,6 @@ void Trainer::prepare_corpus() {
     d.barrier();
   }
   corpus_ = std::make_unique<data::Dataset>(cfg_.corpus.dir);
-  {
-    std::ifstream in(manifest);
-    json m;
-    try {
-      in >> m;
-    } catch (const std::exception& e) {
-      throw std::runtime_error("corpus manifest '" + manifest + "' is not valid JSON: " + e.what());
-    }
-    corpus_settings_ = m.value("config", json::object());
-  }
   // Held-out examples: those of validation scenes (split != train), in corpus order, round-robin
   // over the tasks so every metric gets examples.
   std::map<std::string, std::vector<std::size_t>> by_task;
@@ -232,7 +222,8 @@ void Trainer::write_checkpoint(const std::string& name, const AdamW* opt) {
                       tok_->save(tmp + "/tokenizer.json");
                       // What serving and evaluation need to build inputs as training did.
                       write_json_file(tmp + "/task.json", tasks::task_config_to_json(task_cfg_));
-                      write_json_file(tmp + "/" + data::kCheckpointCorpusFile, corpus_settings_);
+                      write_json_file(tmp + "/" + data::kCheckpointCorpusFile,
+                                      corpus_->manifest().value("config", json::object()));
                     });
     mark_latest(cfg_.output, dir, name.rfind("step-", 0) == 0 ? cfg_.keep_checkpoints : 1 << 20);
     last_checkpoint_ = dir;

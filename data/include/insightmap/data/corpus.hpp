@@ -52,8 +52,10 @@ inline constexpr const char* kCheckpointCorpusFile = "corpus.json";
 // naming a field of the wrong type. Validates both configs afterwards.
 std::vector<std::string> apply_corpus_settings(const nlohmann::json& corpus_config, NavConfig& nav,
                                                StaticConfig& statics);
-// DIR/corpus.json parsed, or null when the file does not exist; throws std::runtime_error naming
-// the path when it exists but is not valid JSON.
+// The JSON file at `path`, or null when it does not exist; throws std::runtime_error naming the
+// path when it exists but is not valid JSON.
+nlohmann::json read_json_or_null(const std::string& path);
+// read_json_or_null(DIR/corpus.json).
 nlohmann::json read_checkpoint_corpus(const std::string& checkpoint_dir);
 
 struct SceneQuota {

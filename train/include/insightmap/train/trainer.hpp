@@ -82,7 +82,6 @@ class Trainer {
   std::ostream& log_;
   RunOptions opt_;
   std::unique_ptr<data::Dataset> corpus_, dagger_;
-  nlohmann::json corpus_settings_;  // the manifest's "config", written into checkpoints as corpus.json
   std::unique_ptr<model::Tokenizer> tok_;
   std::unique_ptr<model::Bagel> model_;
   std::unique_ptr<model::Vae> vae_;
