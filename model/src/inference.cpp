@@ -27,71 +27,163 @@ Mat logits_of(const Bagel& m, const Mat& h) {
   return lg;
 }
 
-// An image chunk [start, n image tokens, end] with image token inputs `img` (n, H). The image
-// tokens are gen when `gen`, else und. Returns the hidden states of the image tokens (n, H).
-Mat image_chunk(const Bagel& m, KvCache& c, const Mat& img, bool gen, bool commit) {
-  const Eigen::Index n = img.rows();
-  const int H = m.cfg.llm.hidden_size;
+// A flow query [start, n latent tokens (gen), end] at position c.rope against the cache, not
+// committed (its K/V rows stay scratch). Returns the hidden states of the latent tokens (n, H).
+Mat flow_query(const Bagel& m, KvCache& c, const Mat& lat) {
+  const Eigen::Index n = lat.rows();
   const Eigen::Index N = n + 2;
-  Mat x(N, H);
+  Mat x(N, m.cfg.llm.hidden_size);
+  // sorted: the und wrappers first, then the gen latents.
+  x.row(0) = m.embed(m.cfg.tokens.start_of_image);
+  x.row(1) = m.embed(m.cfg.tokens.end_of_image);
+  x.bottomRows(n) = lat;
   std::vector<int> chunk_index(static_cast<size_t>(N));
-  // sorted: und rows first. Wrappers are und; image tokens und (ViT) or gen (latents).
-  int n_und;
-  if (gen) {
-    x.row(0) = m.embed(m.cfg.tokens.start_of_image);
-    x.row(1) = m.embed(m.cfg.tokens.end_of_image);
-    x.bottomRows(n) = img;
-    chunk_index[0] = 0;
-    chunk_index[1] = static_cast<int>(N - 1);
-    for (Eigen::Index i = 0; i < n; ++i) chunk_index[static_cast<size_t>(2 + i)] = static_cast<int>(1 + i);
-    n_und = 2;
-  } else {
-    x.row(0) = m.embed(m.cfg.tokens.start_of_image);
-    x.middleRows(1, n) = img;
-    x.row(N - 1) = m.embed(m.cfg.tokens.end_of_image);
-    std::iota(chunk_index.begin(), chunk_index.end(), 0);
-    n_und = static_cast<int>(N);
-  }
+  chunk_index[0] = 0;
+  chunk_index[1] = static_cast<int>(N - 1);
+  for (Eigen::Index i = 0; i < n; ++i) chunk_index[static_cast<size_t>(2 + i)] = static_cast<int>(1 + i);
   const std::vector<int> pos(static_cast<size_t>(N), c.rope);
   const BoolMat full = BoolMat::Ones(N, N);
-  const Mat h = m.decoder.forward_cached(m.params, x, n_und, chunk_index, pos, full, c, commit);
-  if (commit) c.rope += 1;
-  return gen ? Mat(h.bottomRows(n)) : Mat(h.middleRows(1, n));
+  const Mat h = m.decoder.forward_cached(m.params, x, 2, chunk_index, pos, full, c, /*commit=*/false);
+  return h.bottomRows(n);
 }
 
 }  // namespace
 
-Mat prefill_text(const Bagel& m, KvCache& c, const std::vector<int>& ids) {
-  const Eigen::Index n = static_cast<Eigen::Index>(ids.size());
-  if (n == 0) throw std::invalid_argument("prefill_text: empty chunk");
-  Mat x(n, m.cfg.llm.hidden_size);
-  std::vector<int> idx(static_cast<size_t>(n)), pos(static_cast<size_t>(n));
-  for (Eigen::Index i = 0; i < n; ++i) {
-    x.row(i) = m.embed(ids[static_cast<size_t>(i)]);
-    idx[static_cast<size_t>(i)] = static_cast<int>(i);
-    pos[static_cast<size_t>(i)] = c.rope + static_cast<int>(i);
+PrefillPiece PrefillPiece::text(std::vector<int> ids) {
+  PrefillPiece p;
+  p.kind = Kind::text;
+  p.ids = std::move(ids);
+  return p;
+}
+PrefillPiece PrefillPiece::vit(Mat patches, std::vector<int> vit_pos_ids) {
+  PrefillPiece p;
+  p.kind = Kind::vit;
+  p.patches = std::move(patches);
+  p.vit_pos_ids = std::move(vit_pos_ids);
+  return p;
+}
+PrefillPiece PrefillPiece::vae(Mat x0, int gh, int gw) {
+  PrefillPiece p;
+  p.kind = Kind::vae;
+  p.x0 = std::move(x0);
+  p.gh = gh;
+  p.gw = gw;
+  return p;
+}
+
+Mat prefill_packed(const Bagel& m, KvCache& c, const std::vector<PrefillPiece>& pieces) {
+  const int H = m.cfg.llm.hidden_size;
+  // The ViT once for every ViT piece (block-diagonal attention per image).
+  std::vector<int> vit_lens, vit_pos;
+  Eigen::Index vit_rows = 0;
+  for (const auto& p : pieces) {
+    if (p.kind == PrefillPiece::Kind::text && p.ids.empty()) throw std::invalid_argument("prefill_packed: empty text piece");
+    if (p.kind == PrefillPiece::Kind::vit) {
+      if (p.patches.rows() == 0 || static_cast<Eigen::Index>(p.vit_pos_ids.size()) != p.patches.rows())
+        throw std::invalid_argument("prefill_packed: ViT piece with " + std::to_string(p.patches.rows()) +
+                                    " patches and " + std::to_string(p.vit_pos_ids.size()) + " position ids");
+      vit_lens.push_back(static_cast<int>(p.patches.rows()));
+      vit_pos.insert(vit_pos.end(), p.vit_pos_ids.begin(), p.vit_pos_ids.end());
+      vit_rows += p.patches.rows();
+    }
+    if (p.kind == PrefillPiece::Kind::vae && (p.gh < 1 || p.gw < 1 || p.x0.rows() != static_cast<Eigen::Index>(p.gh) * p.gw))
+      throw std::invalid_argument("prefill_packed: " + std::to_string(p.x0.rows()) + " latent tokens for a " +
+                                  std::to_string(p.gh) + "x" + std::to_string(p.gw) + " grid");
   }
-  BoolMat causal = BoolMat::Zero(n, n);
-  for (Eigen::Index i = 0; i < n; ++i) causal.row(i).head(i + 1).setOnes();
-  const Mat h = m.decoder.forward_cached(m.params, x, static_cast<int>(n), idx, pos, causal, c, true);
-  c.rope += static_cast<int>(n);
-  return logits_of(m, h);
+  Mat vit_tok;
+  if (vit_rows > 0) {
+    Mat all(vit_rows, pieces[0].kind == PrefillPiece::Kind::vit ? pieces[0].patches.cols() : 0);
+    Eigen::Index r = 0;
+    for (const auto& p : pieces)
+      if (p.kind == PrefillPiece::Kind::vit) {
+        if (all.cols() == 0) all.resize(vit_rows, p.patches.cols());
+        if (p.patches.cols() != all.cols()) throw std::invalid_argument("prefill_packed: ViT pieces of different patch widths");
+        all.middleRows(r, p.patches.rows()) = p.patches;
+        r += p.patches.rows();
+      }
+    vit_tok = m.vit_inputs(all, vit_pos, vit_lens);
+  }
+  // Rows in sequence (chunk) order: inputs, expert, piece, position.
+  std::vector<RowVec> rows;
+  std::vector<char> gen;
+  std::vector<int> piece_of, pos;
+  std::vector<char> causal;
+  int rope = c.rope;
+  Eigen::Index vit_at = 0;
+  for (std::size_t k = 0; k < pieces.size(); ++k) {
+    const auto& p = pieces[k];
+    auto add = [&](const RowVec& x, bool g, int position) {
+      rows.push_back(x);
+      gen.push_back(g ? 1 : 0);
+      piece_of.push_back(static_cast<int>(k));
+      pos.push_back(position);
+    };
+    if (p.kind == PrefillPiece::Kind::text) {
+      causal.push_back(1);
+      for (int id : p.ids) add(m.embed(id), false, rope++);
+      continue;
+    }
+    causal.push_back(0);
+    add(m.embed(m.cfg.tokens.start_of_image), false, rope);
+    if (p.kind == PrefillPiece::Kind::vit) {
+      for (Eigen::Index i = 0; i < p.patches.rows(); ++i) add(vit_tok.row(vit_at + i), false, rope);
+      vit_at += p.patches.rows();
+    } else {
+      std::vector<int> pid;
+      for (int r = 0; r < p.gh; ++r)
+        for (int q = 0; q < p.gw; ++q) pid.push_back(r * m.cfg.max_latent_size + q);
+      const Mat lat = m.latent_inputs(p.x0, std::vector<float>(static_cast<size_t>(p.x0.rows()), 0.f), pid);
+      for (Eigen::Index i = 0; i < lat.rows(); ++i) add(lat.row(i), true, rope);
+    }
+    add(m.embed(m.cfg.tokens.end_of_image), false, rope);
+    rope += 1;
+  }
+  const Eigen::Index n = static_cast<Eigen::Index>(rows.size());
+  if (n == 0) return Mat(0, H);
+  // Sorted by expert (und rows first, each in sequence order), as the decoder wants.
+  std::vector<int> chunk_index;
+  chunk_index.reserve(static_cast<size_t>(n));
+  for (int want = 0; want < 2; ++want)
+    for (Eigen::Index i = 0; i < n; ++i)
+      if (gen[static_cast<size_t>(i)] == want) chunk_index.push_back(static_cast<int>(i));
+  int n_und = 0;
+  for (char g : gen) n_und += g ? 0 : 1;
+  Mat x(n, H);
+  std::vector<int> spos(static_cast<size_t>(n));
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const auto ci = static_cast<size_t>(chunk_index[static_cast<size_t>(i)]);
+    x.row(i) = rows[ci];
+    spos[static_cast<size_t>(i)] = pos[ci];
+  }
+  BoolMat allowed(n, n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const int pi = piece_of[static_cast<size_t>(i)];
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const int pj = piece_of[static_cast<size_t>(j)];
+      allowed(i, j) = pj < pi || (pj == pi && (!causal[static_cast<size_t>(pi)] || j <= i));
+    }
+  }
+  const Mat h = m.decoder.forward_cached(m.params, x, n_und, chunk_index, spos, allowed, c, true);
+  c.rope = rope;
+  Mat out(n, H);
+  for (Eigen::Index i = 0; i < n; ++i) out.row(chunk_index[static_cast<size_t>(i)]) = h.row(i);
+  return out;
+}
+
+Mat prefill_text(const Bagel& m, KvCache& c, const std::vector<int>& ids) {
+  if (ids.empty()) throw std::invalid_argument("prefill_text: empty chunk");
+  return logits_of(m, prefill_packed(m, c, {PrefillPiece::text(ids)}));
 }
 
 void prefill_vit(const Bagel& m, KvCache& c, const Mat& patches, const std::vector<int>& vit_pos_ids) {
-  const Mat tok = m.vit_inputs(patches, vit_pos_ids, {static_cast<int>(patches.rows())});
-  image_chunk(m, c, tok, /*gen=*/false, /*commit=*/true);
+  prefill_packed(m, c, {PrefillPiece::vit(patches, vit_pos_ids)});
 }
 
 void prefill_vae(const Bagel& m, KvCache& c, const Mat& x0, int gh, int gw) {
   if (x0.rows() != static_cast<Eigen::Index>(gh) * gw)
     throw std::invalid_argument("prefill_vae: " + std::to_string(x0.rows()) + " latent tokens for a " +
                                 std::to_string(gh) + "x" + std::to_string(gw) + " grid");
-  std::vector<int> pid;
-  for (int r = 0; r < gh; ++r)
-    for (int q = 0; q < gw; ++q) pid.push_back(r * m.cfg.max_latent_size + q);
-  const Mat lat = m.latent_inputs(x0, std::vector<float>(static_cast<size_t>(x0.rows()), 0.f), pid);
-  image_chunk(m, c, lat, /*gen=*/true, /*commit=*/true);
+  prefill_packed(m, c, {PrefillPiece::vae(x0, gh, gw)});
 }
 
 RowVec decode_step(const Bagel& m, KvCache& c, int token) {
@@ -172,7 +264,7 @@ Mat flow_velocity(const Bagel& m, KvCache& c, const Mat& x_t, float t, int gh, i
   for (int r = 0; r < gh; ++r)
     for (int q = 0; q < gw; ++q) pid.push_back(r * m.cfg.max_latent_size + q);
   const Mat lat = m.latent_inputs(x_t, std::vector<float>(static_cast<size_t>(x_t.rows()), t), pid);
-  const Mat h = image_chunk(m, c, lat, /*gen=*/true, /*commit=*/false);
+  const Mat h = flow_query(m, c, lat);
   Mat v(h.rows(), m.cfg.patch_latent_dim());
   ops::linear_forward(v, h, m.params.mat(m.llm2vae_w), m.params.value(m.llm2vae_b));
   return v;

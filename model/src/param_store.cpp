@@ -1,5 +1,7 @@
 #include "insightmap/model/param_store.hpp"
 
+#include <malloc.h>
+
 #include <algorithm>
 #include <cstdlib>
 #include <stdexcept>
@@ -18,6 +20,20 @@ struct SerialBlas {
     if (!std::getenv("OPENBLAS_NUM_THREADS")) openblas_set_num_threads(1);
   }
 } serial_blas;
+
+// glibc serves blocks of 128 KiB and more with mmap and unmaps them on free (its adaptive threshold
+// only follows the largest block freed so far), so every activation matrix of a forward pass is
+// page-faulted in afresh: 23 % of a VAE encode was the kernel zeroing pages (perf). Blocks up to
+// 32 MiB (glibc's maximum threshold) stay in the heap for reuse, and the heap is trimmed only when
+// 1 GiB lies free at its top. insightmap-bench-vae, 64x64, 1 thread, idle: encode 16.8 -> 6.8 ms,
+// decode 28.2 -> 12.7 ms, VAE train step 116 -> 59 ms. glibc's own MALLOC_MMAP_THRESHOLD_ /
+// MALLOC_TRIM_THRESHOLD_ in the environment win.
+struct RetainFreedMemory {
+  RetainFreedMemory() {
+    if (!std::getenv("MALLOC_MMAP_THRESHOLD_")) mallopt(M_MMAP_THRESHOLD, 32 << 20);
+    if (!std::getenv("MALLOC_TRIM_THRESHOLD_")) mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  }
+} retain_freed_memory;
 }  // namespace
 
 ParamId ParamStore::declare(const std::string& name, const Shape& shape, bool trainable) {

@@ -196,14 +196,16 @@ class BagelEngine final : public Engine {
 
   std::size_t prefill(Sequence& seq, std::size_t budget) override {
     auto& s = static_cast<BagelSequence&>(seq);
-    std::size_t n = 0;
-    while (s.next_seg < s.ctx.segments.size()) {
-      const auto k = static_cast<std::size_t>(s.seg_tokens[s.next_seg]);
+    // Whole segments up to the budget (at least one), then one packed forward for all of them.
+    std::size_t n = 0, end = s.next_seg;
+    while (end < s.ctx.segments.size()) {
+      const auto k = static_cast<std::size_t>(s.seg_tokens[end]);
       if (n > 0 && n + k > budget) break;
-      it::prefill_segments(model_, s.cache, s.ctx, s.next_seg, s.next_seg + 1, inputs_, kServe);
-      ++s.next_seg;
+      ++end;
       n += k;
     }
+    it::prefill_segments(model_, s.cache, s.ctx, s.next_seg, end, inputs_, kServe);
+    s.next_seg = end;
     s.fed += n;
     if (s.next_seg == s.ctx.segments.size()) s.fed = s.total;
     return n;

@@ -222,26 +222,29 @@ void prefill_segments(const model::Bagel& m, model::KvCache& cache, const Contex
   }
   const model::BagelConfig& cfg = *in.config;
   std::mt19937_64 rng(options.seed);
+  // One packed forward for the whole range (model::prefill_packed): the same cache as prefilling
+  // segment by segment, at one GEMM per weight instead of one per segment.
+  std::vector<model::PrefillPiece> pieces;
+  pieces.reserve(end - begin);
   for (std::size_t i = begin; i < end; ++i) {
     const Segment& s = c.segments[i];
     switch (s.kind) {
-      case SegmentKind::text: model::prefill_text(m, cache, model::wrap_text(m, text_ids(s, in))); break;
-      case SegmentKind::vit_image: {
-        const model::Mat patches = vit_patches(i, s, cfg);
-        model::prefill_vit(m, cache, patches,
-                           model::vit_position_ids(s.image.rows, s.image.cols, cfg.vit.patch_size,
-                                                   cfg.vit_max_num_patch_per_side));
+      case SegmentKind::text: pieces.push_back(model::PrefillPiece::text(model::wrap_text(m, text_ids(s, in)))); break;
+      case SegmentKind::vit_image:
+        pieces.push_back(model::PrefillPiece::vit(
+            vit_patches(i, s, cfg),
+            model::vit_position_ids(s.image.rows, s.image.cols, cfg.vit.patch_size, cfg.vit_max_num_patch_per_side)));
         break;
-      }
       case SegmentKind::vae_image: {
         if (s.loss) throw std::invalid_argument(seg_name(i, s) + " is a noised target; it is never context");
         const int ds = cfg.latent_downsample();
-        model::prefill_vae(m, cache, vae_tokens(i, s, in, options.posterior_mean, rng), s.image.rows / ds,
-                           s.image.cols / ds);
+        pieces.push_back(model::PrefillPiece::vae(vae_tokens(i, s, in, options.posterior_mean, rng), s.image.rows / ds,
+                                                  s.image.cols / ds));
         break;
       }
     }
   }
+  if (!pieces.empty()) model::prefill_packed(m, cache, pieces);
 }
 
 }  // namespace insightmap::tasks

@@ -148,6 +148,38 @@ TEST(LlmModel, KvCachePrefillAndFlowQueryAgreeWithTheTrainingForward) {
   EXPECT_LE((v - st.out.mse_preds).cwiseAbs().maxCoeff(), 1e-5f);
 }
 
+TEST(LlmModel, PackedPrefillOfSeveralPiecesEqualsPrefillingPieceByPiece) {
+  // What the server and the evaluator do with a navigation context: text, two ViT images of
+  // different sizes (one ViT pass for both), two clean VAE images, text, all in one forward.
+  Bagel m = tiny_model();
+  std::mt19937_64 rng(11);
+  const int pd = 3 * 2 * 2, D = m.cfg.patch_latent_dim();
+  const Mat p1 = randn(6, pd, rng, 0.5f), p2 = randn(4, pd, rng, 0.5f), x1 = randn(2, D, rng), x2 = randn(4, D, rng);
+  const std::vector<int> id1{0, 1, 2, 4, 5, 6}, id2{0, 1, 4, 5};
+  KvCache one = make_cache(m, 4);
+  prefill_text(m, one, wrap_text(m, {1, 2}));  // a committed prefix the packed pieces attend to
+  KvCache packed = one;
+  prefill_vit(m, one, p1, id1);
+  prefill_text(m, one, wrap_text(m, {3}));
+  prefill_vae(m, one, x1, 1, 2);
+  prefill_vit(m, one, p2, id2);
+  prefill_vae(m, one, x2, 2, 2);
+  const Mat h = prefill_packed(m, packed,
+                               {PrefillPiece::vit(p1, id1), PrefillPiece::text(wrap_text(m, {3})), PrefillPiece::vae(x1, 1, 2),
+                                PrefillPiece::vit(p2, id2), PrefillPiece::vae(x2, 2, 2)});
+  EXPECT_EQ(h.rows(), 8 + 3 + 4 + 6 + 6);
+  EXPECT_EQ(packed.len, one.len);
+  EXPECT_EQ(packed.rope, one.rope);
+  for (int l = 0; l < m.cfg.llm.num_hidden_layers; ++l) {
+    EXPECT_LE((packed.k[l].topRows(one.len) - one.k[l].topRows(one.len)).cwiseAbs().maxCoeff(), 1e-5f) << "layer " << l;
+    EXPECT_LE((packed.v[l].topRows(one.len) - one.v[l].topRows(one.len)).cwiseAbs().maxCoeff(), 1e-5f) << "layer " << l;
+  }
+  // and the text after it reads the same context
+  EXPECT_LE((prefill_text(m, packed, wrap_text(m, {4, 5})) - prefill_text(m, one, wrap_text(m, {4, 5}))).cwiseAbs().maxCoeff(),
+            1e-5f);
+  EXPECT_THROW(prefill_packed(m, packed, {PrefillPiece::vae(x1, 2, 2)}), std::invalid_argument);
+}
+
 TEST(LlmModel, IncrementalDecodingEqualsOneTextChunkAndBatchesAgree) {
   Bagel m = tiny_model();
   KvCache scene = make_cache(m);

@@ -37,6 +37,29 @@ void prefill_vit(const Bagel& m, KvCache& c, const Mat& patches, const std::vect
 // (gh*gw, p*p*Z) from pack_latent.
 void prefill_vae(const Bagel& m, KvCache& c, const Mat& x0_tokens, int gh, int gw);
 
+// One piece of a packed prefill: a text chunk (token ids exactly as prefill_text takes them), a
+// ViT image (patches + position ids, as prefill_vit) or a clean VAE image (x0 tokens + latent grid,
+// as prefill_vae).
+struct PrefillPiece {
+  enum class Kind { text, vit, vae };
+  Kind kind = Kind::text;
+  std::vector<int> ids;          // text
+  Mat patches;                   // vit: (N, 3*ps*ps)
+  std::vector<int> vit_pos_ids;  // vit: (N)
+  Mat x0;                        // vae: (gh*gw, p*p*Z)
+  int gh = 0, gw = 0;            // vae
+  static PrefillPiece text(std::vector<int> ids);
+  static PrefillPiece vit(Mat patches, std::vector<int> vit_pos_ids);
+  static PrefillPiece vae(Mat x0, int gh, int gw);
+};
+// Prefills the pieces in order in ONE decoder forward (one GEMM per weight for all their tokens;
+// one ViT pass for all ViT pieces, block-diagonal). Each token sees the committed cache, every
+// earlier piece, and its own piece causally (text) or fully (images, wrappers included); positions
+// and rope advance as prefill_text / prefill_vit / prefill_vae assign them, so the cache ends as
+// calling those piece by piece leaves it, up to float rounding. Returns the final-norm hidden
+// states of every new token in sequence order (wrapper tokens included), (total, H).
+Mat prefill_packed(const Bagel& m, KvCache& c, const std::vector<PrefillPiece>& pieces);
+
 // Feeds one token at position c.rope (rope += 1, cache += 1); returns its logits (V).
 RowVec decode_step(const Bagel& m, KvCache& c, int token);
 // One token for each of B distinct caches in one batched pass; returns logits (B, V).

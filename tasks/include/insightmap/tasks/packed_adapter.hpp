@@ -67,8 +67,9 @@ model::Sample to_sample(const Context& c, const ModelInputs& in, const AdapterOp
 model::PackedBatch to_packed(const std::vector<const Context*>& contexts, const ModelInputs& in,
                              model::CeWeighting weighting, const AdapterOptions& options = {});
 
-// Serving: feeds segments [begin, end) of `c` into `cache` in order (prefill_text of the wrapped
-// ids, prefill_vit, prefill_vae). Noised target segments are refused (they are never context).
+// Serving: feeds segments [begin, end) of `c` into `cache` in order, as ONE packed forward
+// (model::prefill_packed of the wrapped text ids, ViT images and clean VAE latents): the cache
+// equals prefill_text / prefill_vit / prefill_vae segment by segment up to float rounding. Noised target segments are refused (they are never context).
 // Use (0, prefix_end) once per scene/episode and cache the result under prefix_hash(c); then, per
 // request, copy it and feed (prefix_end, target_begin) before generate_text.
 void prefill_segments(const model::Bagel& m, model::KvCache& cache, const Context& c, std::size_t begin,
