@@ -12,6 +12,7 @@
 #include "insightmap/tasks/packed_adapter.hpp"
 
 #include <nlohmann/json.hpp>
+#include <omp.h>
 #include <opencv2/core.hpp>
 
 #include <algorithm>
@@ -231,6 +232,8 @@ class BagelEngine final : public Engine {
       if (tok == model_.cfg.tokens.eos || static_cast<int>(s.ids.size()) >= s.max_new) s.done = true;
     }
   }
+
+  void set_threads(int n) override { omp_set_num_threads(std::max(1, n)); }
 
   ModelResult finish(Sequence& seq, const ModelRequest& r) override {
     auto& s = static_cast<BagelSequence&>(seq);

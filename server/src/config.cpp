@@ -68,7 +68,10 @@ nlohmann::json ServerConfig::to_json() const {
             {"max_new_tokens", scheduler.max_new_tokens},
             {"prefix_cache", scheduler.prefix_cache},
             {"prefix_cache_entries", scheduler.prefix_cache_entries},
-            {"retry_after_ms", scheduler.retry_after_ms}}},
+            {"retry_after_ms", scheduler.retry_after_ms},
+            {"model_threads", scheduler.model_threads},
+            {"batch_threads", scheduler.batch_threads},
+            {"batch_max_wait_ms", scheduler.batch_max_wait_ms}}},
           {"session",
            {{"max_sessions", session.max_sessions},
             {"idle_timeout_ms", session.idle_timeout_ms},
@@ -110,7 +113,8 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   if (j.contains("scheduler")) {
     const auto& s = j.at("scheduler");
     reject_unknown(s, {"max_queue", "max_active", "token_budget", "max_new_tokens", "prefix_cache", "prefix_cache_entries",
-                       "retry_after_ms"},
+                       "retry_after_ms", "model_threads", "batch_threads",
+                       "batch_max_wait_ms"},
                    "scheduler.");
     take(s, "max_queue", c.scheduler.max_queue, "scheduler.");
     take(s, "max_active", c.scheduler.max_active, "scheduler.");
@@ -119,6 +123,9 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
     take(s, "prefix_cache", c.scheduler.prefix_cache, "scheduler.");
     take(s, "prefix_cache_entries", c.scheduler.prefix_cache_entries, "scheduler.");
     take(s, "retry_after_ms", c.scheduler.retry_after_ms, "scheduler.");
+    take(s, "model_threads", c.scheduler.model_threads, "scheduler.");
+    take(s, "batch_threads", c.scheduler.batch_threads, "scheduler.");
+    take(s, "batch_max_wait_ms", c.scheduler.batch_max_wait_ms, "scheduler.");
   }
   if (j.contains("session")) {
     const auto& s = j.at("session");

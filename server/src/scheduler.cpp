@@ -47,6 +47,13 @@ void SchedulerConfig::validate() const {
                                 ") must exceed scheduler.max_active (" + std::to_string(max_active) + ")");
   if (max_new_tokens < 1) throw std::invalid_argument("scheduler.max_new_tokens must be >= 1");
   if (prefix_cache_entries < 1) throw std::invalid_argument("scheduler.prefix_cache_entries must be >= 1");
+  if (model_threads < 1)
+    throw std::invalid_argument("scheduler.model_threads must be >= 1 (got " + std::to_string(model_threads) + ")");
+  if (batch_threads < 1 || batch_threads > model_threads)
+    throw std::invalid_argument("scheduler.batch_threads must be in 1..model_threads (" + std::to_string(model_threads) +
+                                "), got " + std::to_string(batch_threads));
+  if (batch_max_wait_ms < 0)
+    throw std::invalid_argument("scheduler.batch_max_wait_ms must be >= 0 (got " + std::to_string(batch_max_wait_ms) + ")");
 }
 
 Scheduler::Scheduler(std::unique_ptr<Engine> engine, const SchedulerConfig& config, Metrics& metrics)
@@ -101,6 +108,7 @@ SubmitResult Scheduler::submit(Job job) {
                  std::to_string(config_.max_queue) + ")";
     } else {
       known_.insert(job.key.str());
+      job.submitted = Clock::now();
       queue_[p].push_back(std::move(job));
       stats_.queued[p] = queue_[p].size();
     }
@@ -240,10 +248,15 @@ void Scheduler::loop() {
       newest = newest_;
       do_reload = static_cast<bool>(reload_make_) && active_.empty();
       // Admission: interactive first, FIFO inside a class; none while a reload waits for slots.
+      // Batch work never takes the last slot (when there is more than one): a robot always finds one.
       if (!reload_make_) {
+        std::size_t batch_slots = 0;
+        for (const auto& a : active_) batch_slots += a.job.priority == Priority::batch ? 1 : 0;
+        const std::size_t batch_limit = config_.max_active > 1 ? config_.max_active - 1 : 1;
         while (active_.size() + admitted.size() < config_.max_active) {
-          int p = !queue_[0].empty() ? 0 : (!queue_[1].empty() ? 1 : -1);
+          int p = !queue_[0].empty() ? 0 : (!queue_[1].empty() && batch_slots < batch_limit ? 1 : -1);
           if (p < 0) break;
+          batch_slots += p == 1 ? 1 : 0;
           admitted.push_back(std::move(queue_[p].front()));
           queue_[p].pop_front();
         }
@@ -252,7 +265,7 @@ void Scheduler::loop() {
     }
     for (auto& j : expired) {
       JobTimings t;
-      t.queue_ms = ms_since(j.received);
+      t.queue_ms = ms_since(j.submitted);
       complete(j, Outcome::expired, "deadline passed while queued", t);
     }
     if (do_reload) {
@@ -318,10 +331,19 @@ void Scheduler::loop() {
   }
 }
 
+void Scheduler::use_threads(bool interactive) {
+  const int n = interactive ? config_.model_threads : config_.batch_threads;
+  if (n == threads_) return;
+  engine_->set_threads(n);
+  threads_ = n;
+}
+
 bool Scheduler::admit(Job job) {
   Active a;
-  a.timings.queue_ms = ms_since(job.received);
+  a.timings.queue_ms = ms_since(job.submitted);
   a.order = next_order_++;
+  a.last_step = Clock::now();
+  use_threads(job.priority == Priority::interactive);  // a scene prefix is built here
   const auto k = job.key.str();
   try {
     std::shared_ptr<const PrefixState> prefix;
@@ -380,7 +402,15 @@ bool Scheduler::admit(Job job) {
 void Scheduler::step() {
   std::size_t budget = config_.token_budget;
   std::vector<Active*> decoding, prefilling;
+  const auto now = Clock::now();
+  const auto batch_wait = std::chrono::milliseconds(config_.batch_max_wait_ms);
+  const bool robots = std::any_of(active_.begin(), active_.end(), [](const Active& a) {
+    return a.job.priority == Priority::interactive && !(a.seq->prefill_remaining() == 0 && a.seq->finished());
+  });
   for (auto& a : active_) {
+    // Batch work sits out while a robot's request runs, unless it has waited too long.
+    if (robots && a.job.priority == Priority::batch && now - a.last_step < batch_wait) continue;
+    a.last_step = now;
     if (a.seq->prefill_remaining() == 0) {
       if (!a.seq->finished()) decoding.push_back(&a);
     } else {
@@ -391,6 +421,7 @@ void Scheduler::step() {
     if (x->job.priority != y->job.priority) return x->job.priority < y->job.priority;
     return x->order < y->order;
   });
+  use_threads(robots);
   budget -= std::min(budget, decoding.size());
   std::size_t batch = decoding.size();
   std::size_t step_tokens = decoding.size();
@@ -426,7 +457,8 @@ void Scheduler::step() {
       ++a->timings.decode_tokens;
     }
   }
-  for (auto& a : active_) a.timings.batch_size = std::max(a.timings.batch_size, batch);
+  for (auto* list : {&decoding, &prefilling})
+    for (Active* a : *list) a->timings.batch_size = std::max(a->timings.batch_size, batch);
   metrics_.observe("insightmap_batch_size", "", static_cast<double>(batch));
   metrics_.add("insightmap_tokens_total", "kind=\"prefill\"", static_cast<double>(prefilled_total));
   metrics_.add("insightmap_tokens_total", "kind=\"decode\"", static_cast<double>(decoding.size()));

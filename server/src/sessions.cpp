@@ -134,7 +134,10 @@ double NavSession::observe(const FrameInput& frame) {
 std::shared_ptr<const NavSnapshot> NavSession::snapshot() const {
   std::lock_guard<std::mutex> lock(mutex_);
   if (steps_ == 0) throw std::invalid_argument("act.session_id: no frame observed yet in session " + id_);
-  const tasks::NavigationInput in = memory_->input(instruction_);
+  // NavMemory::input() without drawing the map again: observe() drew it with the same spec.
+  tasks::NavigationInput in;
+  in.history = memory_->history();
+  in.current = memory_->observation(memory_->current_state()).clone();
   auto s = std::make_shared<NavSnapshot>();
   s->session_id = id_;
   s->instruction = instruction_;
@@ -157,7 +160,7 @@ std::shared_ptr<const NavSnapshot> NavSession::snapshot() const {
     s->history.push_back(v);
   }
   s->current_rgb = in.current;
-  s->map_rgb = in.map.rgb;
+  s->map_rgb = map_rgb_.clone();
   s->T_world_cam = last_T_world_cam_;
   return s;
 }

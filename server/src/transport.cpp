@@ -43,10 +43,16 @@ void DdsTransport::start() {
   readers_.emplace_back([this] { read_loop(frames_reader_); });
 }
 
+bool DdsTransport::is_session_kind(const wire::Request& r) {
+  return r.kind() == wire::REQ_OBSERVE || r.kind() == wire::REQ_OBSERVE_ACT || r.kind() == wire::REQ_ACT;
+}
+
 void DdsTransport::send(wire::Reply reply) {
+  const auto k = reply.kind();
+  const bool robot = k == wire::REQ_OBSERVE || k == wire::REQ_OBSERVE_ACT || k == wire::REQ_ACT;
   {
     std::lock_guard<std::mutex> lock(send_mutex_);
-    send_queue_.push_back(std::move(reply));
+    send_queue_[robot ? 0 : 1].push_back(std::move(reply));
   }
   send_cv_.notify_one();
 }
@@ -56,10 +62,11 @@ void DdsTransport::send_loop() {
     wire::Reply r;
     {
       std::unique_lock<std::mutex> lock(send_mutex_);
-      send_cv_.wait(lock, [&] { return !send_queue_.empty() || !sending_; });
-      if (send_queue_.empty()) return;  // stopping and everything written
-      r = std::move(send_queue_.front());
-      send_queue_.pop_front();
+      send_cv_.wait(lock, [&] { return !send_queue_[0].empty() || !send_queue_[1].empty() || !sending_; });
+      auto& q = !send_queue_[0].empty() ? send_queue_[0] : send_queue_[1];
+      if (q.empty()) return;  // stopping and everything written
+      r = std::move(q.front());
+      q.pop_front();
     }
     const auto t0 = std::chrono::steady_clock::now();
     const bool ok = reply_writer_->write(&r);
@@ -104,16 +111,16 @@ void DdsTransport::read_loop(fdds::DataReader* reader) {
       if (reader->take_next_sample(&req, &info) != ReturnCode_t::RETCODE_OK) break;
       if (!info.valid_data) continue;
       ++received_;
-      const bool session_kind = req.kind() == wire::REQ_OBSERVE || req.kind() == wire::REQ_OBSERVE_ACT;
-      const std::string& key = session_kind ? req.observe().session_id()
-                               : req.kind() == wire::REQ_ACT ? req.act().session_id()
-                                                             : req.id().client_id();
+      const bool robot = is_session_kind(req);
+      const std::string& key = req.kind() == wire::REQ_ACT ? req.act().session_id()
+                               : robot                     ? req.observe().session_id()
+                                                           : req.id().client_id();
       auto& w = *workers_[std::hash<std::string>{}(key) % workers_.size()];
       bool overloaded = false;
       {
         std::lock_guard<std::mutex> lock(w.mutex);
-        if (w.queue.size() >= max_pending_) overloaded = true;
-        else w.queue.push_back(std::move(req));
+        if (w.queue[0].size() + w.queue[1].size() >= max_pending_) overloaded = true;
+        else w.queue[robot ? 0 : 1].push_back(std::move(req));
       }
       if (overloaded) handler_(std::move(req), true);
       else w.cv.notify_one();
@@ -126,10 +133,11 @@ void DdsTransport::work_loop(Worker& w) {
     wire::Request req;
     {
       std::unique_lock<std::mutex> lock(w.mutex);
-      w.cv.wait(lock, [&] { return !w.queue.empty() || !working_; });
-      if (w.queue.empty()) return;  // stopping and nothing left
-      req = std::move(w.queue.front());
-      w.queue.pop_front();
+      w.cv.wait(lock, [&] { return !w.queue[0].empty() || !w.queue[1].empty() || !working_; });
+      auto& q = !w.queue[0].empty() ? w.queue[0] : w.queue[1];
+      if (q.empty()) return;  // stopping and nothing left
+      req = std::move(q.front());
+      q.pop_front();
     }
     try {
       handler_(std::move(req), false);

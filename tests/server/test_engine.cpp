@@ -38,6 +38,7 @@ class TestSequence : public Sequence {
   std::size_t total = 0, cached = 0, decoded = 0;
   std::vector<std::string> words;     // the text to "generate", one word per decode step
   int max_new = 0;
+  Task task = Task::nav;
   std::size_t context_tokens() const override { return total; }
   std::size_t cached_tokens() const override { return cached; }
   std::size_t prefill_remaining() const override {
@@ -80,6 +81,7 @@ class TestEngine : public Engine {
                                   int max_new_tokens) override {
     auto s = std::make_unique<TestSequence>();
     s->max_new = max_new_tokens;
+    s->task = r.task;
     const std::size_t text = r.text.size() / 4 + r.situation.size() / 4 + 8;
     if (r.task == Task::nav || r.task == Task::imagine) {
       if (!r.nav) throw std::invalid_argument("act.session_id: no memory snapshot");
@@ -119,9 +121,13 @@ class TestEngine : public Engine {
       s.segments.erase(s.segments.begin());
     }
     spin_us(c_.us_per_token * static_cast<double>(n));
+    record("prefill", {s.task});
     return n;
   }
   void decode(const std::vector<Sequence*>& batch) override {
+    std::vector<Task> tasks;
+    for (auto* q : batch) tasks.push_back(static_cast<TestSequence*>(q)->task);
+    record("decode", tasks);
     // A batched decode step costs about one token's worth however many sequences it carries.
     spin_us(c_.us_per_token * (1.0 + 0.1 * static_cast<double>(batch.size())));
     for (auto* q : batch) ++static_cast<TestSequence*>(q)->decoded;
@@ -160,9 +166,16 @@ class TestEngine : public Engine {
     }
     return m;
   }
+  void set_threads(int n) override { threads_ = n; }
 
  private:
+  void record(const char* kind, std::vector<Task> tasks) {
+    if (!c_.log) return;
+    std::lock_guard<std::mutex> lock(c_.log->m);
+    c_.log->calls.push_back({kind, std::move(tasks), threads_});
+  }
   TestEngineConfig c_;
+  int threads_ = 0;
 };
 
 }  // namespace

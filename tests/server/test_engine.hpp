@@ -13,13 +13,33 @@
 #include "insightmap/server/engine.hpp"
 
 #include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
 
 namespace insightmap::server::test_support {
+
+// What the engine was asked to do, for scheduler tests: one entry per prefill / decode call with
+// the tasks it served and the thread count in force (Engine::set_threads; 0 = the default).
+struct EngineCall {
+  std::string kind;  // "prefill" or "decode"
+  std::vector<Task> tasks;
+  int threads = 0;
+};
+struct EngineLog {
+  std::mutex m;
+  std::vector<EngineCall> calls;
+  std::vector<EngineCall> snapshot() {
+    std::lock_guard<std::mutex> lock(m);
+    return calls;
+  }
+};
 
 struct TestEngineConfig {
   double us_per_token = 20.0;     // prefill cost per token; decode steps cost the same per step
   int tokens_per_view = 16;
   std::string checkpoint = "test-engine";
+  std::shared_ptr<EngineLog> log;  // null: nothing recorded
 };
 
 // Reads INSIGHTMAP_TEST_ENGINE_US_PER_TOKEN from the environment when set.

@@ -265,6 +265,93 @@ TEST(Scheduler, DrainFinishesWorkAndThenRefuses) {
   EXPECT_EQ(s.submit(qa_job("a", 6, sc, c)).status, SubmitStatus::draining);
 }
 
+namespace {
+bool has(const test_support::EngineCall& call, Task t) {
+  return std::find(call.tasks.begin(), call.tasks.end(), t) != call.tasks.end();
+}
+// Six QA jobs running on a scene, then one robot step; returns the engine's call log.
+std::vector<test_support::EngineCall> qa_then_robot(int batch_max_wait_ms, Collector& c) {
+  Metrics metrics;
+  SchedulerConfig cfg;
+  cfg.model_threads = 2;
+  cfg.batch_threads = 1;
+  cfg.batch_max_wait_ms = batch_max_wait_ms;
+  test_support::TestEngineConfig ec;
+  ec.us_per_token = 50.0;
+  ec.log = std::make_shared<test_support::EngineLog>();
+  cfg.max_new_tokens = 200;
+  Scheduler s(test_support::make_test_engine(ec), cfg, metrics);
+  s.start();
+  auto sc = scene(6);
+  std::string long_question;  // the test engine answers "re: <question>", one word per step
+  for (int w = 0; w < 100; ++w) long_question += " w" + std::to_string(w);
+  for (int i = 1; i <= 6; ++i) {
+    auto j = qa_job("a", i, sc, c);
+    j.request.text += long_question;
+    s.submit(std::move(j));
+  }
+  auto running = [&] {
+    for (const auto& call : ec.log->snapshot())
+      if (call.kind == "decode" && has(call, Task::qa)) return true;
+    return false;
+  };
+  while (!running()) std::this_thread::sleep_for(std::chrono::microseconds(200));
+  s.submit(nav_job("s1", 1, c));
+  EXPECT_TRUE(c.wait_for(7));
+  return ec.log->snapshot();
+}
+}  // namespace
+
+TEST(Scheduler, BatchWorkSitsOutWhileARobotRunsAndUsesBatchThreadsAlone) {
+  Collector c;
+  const auto calls = qa_then_robot(/*batch_max_wait_ms=*/60000, c);
+  for (auto& [k, r] : c.done) EXPECT_EQ(r.outcome, Outcome::ok) << k;
+  std::size_t first = calls.size(), last = 0;
+  for (std::size_t i = 0; i < calls.size(); ++i)
+    if (has(calls[i], Task::nav)) {
+      first = std::min(first, i);
+      last = i;
+    }
+  ASSERT_LT(first, calls.size()) << "the robot's request never reached the engine";
+  for (std::size_t i = first; i <= last; ++i)
+    EXPECT_FALSE(has(calls[i], Task::qa)) << "call " << i << " (" << calls[i].kind << ") ran QA beside the robot";
+  for (std::size_t i = 0; i < calls.size(); ++i) {
+    if (has(calls[i], Task::nav)) EXPECT_EQ(calls[i].threads, 2) << "robot work on model_threads";
+    else EXPECT_EQ(calls[i].threads, 1) << "call " << i << ": batch-only work on batch_threads";
+  }
+  // QA resumed after the robot was answered.
+  EXPECT_TRUE(has(calls.back(), Task::qa) || last + 1 < calls.size());
+}
+
+TEST(Scheduler, BatchWorkThatWaitedItsMaximumRidesAlongWithTheRobot) {
+  Collector c;
+  const auto calls = qa_then_robot(/*batch_max_wait_ms=*/0, c);
+  bool together = false;
+  for (const auto& call : calls) together = together || (has(call, Task::nav) && has(call, Task::qa));
+  EXPECT_TRUE(together) << "with batch_max_wait_ms = 0 QA decoding never waits for the robot";
+}
+
+TEST(Scheduler, BatchJobsLeaveOneSlotForARobot) {
+  Metrics metrics;
+  SchedulerConfig cfg;
+  cfg.max_active = 2;
+  test_support::TestEngineConfig ec;
+  ec.us_per_token = 100.0;
+  Scheduler s(test_support::make_test_engine(ec), cfg, metrics);
+  Collector c;
+  auto sc = scene(4);
+  for (int i = 1; i <= 3; ++i) s.submit(qa_job("a", i, sc, c));
+  s.submit(nav_job("s1", 1, c));
+  s.start();
+  ASSERT_TRUE(c.wait_for(4));
+  // One QA job ran at a time beside the robot's slot, so the robot did not wait for QA a#2 and a#3.
+  std::vector<std::string> order;
+  for (auto& [k, r] : c.done) order.push_back(k);
+  const auto pos = [&](const std::string& k) { return std::find(order.begin(), order.end(), k) - order.begin(); };
+  EXPECT_LT(pos("robot#1"), pos("a#2"));
+  EXPECT_LT(pos("robot#1"), pos("a#3"));
+}
+
 TEST(SchedulerConfig, ValidateNamesTheField) {
   SchedulerConfig cfg;
   cfg.token_budget = 4;

@@ -65,6 +65,10 @@ class Engine {
   virtual void decode(const std::vector<Sequence*>& batch) = 0;
   // Parses the generated text with the tasks parsers; runs the map flow when request.want_map.
   virtual ModelResult finish(Sequence& seq, const ModelRequest& request) = 0;
+  // Threads (n >= 1) the following calls may use (the BAGEL engine: its OpenMP team on the calling
+  // thread). The scheduler sets SchedulerConfig::model_threads for steps with interactive work and
+  // batch_threads for the others. Engines without threads ignore it.
+  virtual void set_threads(int n) { (void)n; }
 };
 
 }  // namespace insightmap::server

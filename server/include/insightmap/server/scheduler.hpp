@@ -9,7 +9,8 @@
 //
 // One step = continuous batching under a token budget: every sequence in DECODE contributes one
 // token (one batched decode forward), then sequences in PREFILL take whole context segments,
-// interactive before batch, until the budget is spent. Cacheable prefixes (a scene's views + map)
+// interactive before batch, until the budget is spent. Batch work yields to interactive work
+// (SchedulerConfig::batch_threads / batch_max_wait_ms). Cacheable prefixes (a scene's views + map)
 // are computed once per (engine generation, prefix key) and shared by every sequence that has it.
 #pragma once
 
@@ -39,6 +40,19 @@ struct SchedulerConfig {
   bool prefix_cache = true;         // off: every request prefills its scene prefix itself
   std::size_t prefix_cache_entries = 32;
   std::uint32_t retry_after_ms = 250;  // hint in REJECTED replies
+  // Model threads of a step that holds interactive work (Engine::set_threads). One by default:
+  // on the 2-core reference machine a second thread cut a lone robot's prefill only from 11.7 to
+  // 9.4 ms and, competing with the endpoints' frame fusion, lowered 8-robot throughput from 37 to
+  // 31 req/s (docs/benchmark.md). Raise it on machines with cores to spare.
+  int model_threads = 1;
+  // Isolation of robots from batch work. While an interactive sequence is running, batch
+  // sequences sit out the steps, except one that has waited batch_max_wait_ms since its last
+  // step (so batch work slows under robot load but never starves). A step holding only batch work
+  // runs on batch_threads model threads (<= model_threads), so with more than one model thread a
+  // core stays free for the robots' frame fusion and transport. One slot of max_active (when it is
+  // > 1) is kept for interactive work.
+  int batch_threads = 1;
+  int batch_max_wait_ms = 200;
   // Throws std::invalid_argument naming the bad field.
   void validate() const;
 };
@@ -61,7 +75,8 @@ struct JobResult {
 struct Job {
   RequestKey key;
   Priority priority = Priority::batch;
-  Clock::time_point received = Clock::now();
+  Clock::time_point received = Clock::now();   // endpoint receipt (deadlines count from here)
+  Clock::time_point submitted = Clock::now();  // set by submit(): the queue stage starts here
   Clock::time_point deadline = Clock::time_point::max();
   // Latest-only: a newer Job with the same non-empty key supersedes this one (robot sessions).
   std::string latest_only_key;
@@ -124,11 +139,13 @@ class Scheduler {
     std::unique_ptr<Sequence> seq;
     JobTimings timings;
     std::uint64_t order = 0;
+    Clock::time_point last_step;  // admission, then every step it took part in
   };
   void loop();
   void complete(Job& job, Outcome outcome, std::string message, JobTimings timings, ModelResult result = {});
   bool admit(Job job);
   void step();
+  void use_threads(bool interactive);
   void finish_ready();
   void sweep_active();
   void update_gauges();
@@ -152,6 +169,7 @@ class Scheduler {
 
   std::list<Active> active_;  // scheduler thread only
   std::uint64_t next_order_ = 0;
+  int threads_ = -1;  // what the engine was last told (-1: nothing yet)
   // prefix key -> state, in use order (front = most recent); scheduler thread only.
   std::list<std::pair<std::uint64_t, std::shared_ptr<const PrefixState>>> prefix_cache_;
   std::thread thread_;

@@ -3,7 +3,9 @@
 //
 // Samples are taken by two reader threads and handed to worker `hash(key) % workers`, where key
 // is the session id for session requests and the client id otherwise, so one session's frames are
-// processed in arrival order while different robots proceed in parallel. A worker whose queue
+// processed in arrival order while different robots proceed in parallel. Robot-session requests
+// and their replies go ahead of queued batch traffic (QA, grounding, uploads) in both the workers
+// and the sender. A worker whose queue
 // holds `max_pending` requests hands new ones to the handler with overloaded = true (the server
 // answers REJECTED) instead of queueing without bound.
 //
@@ -38,18 +40,23 @@ class DdsTransport {
   void start();
   // Thread-safe, never blocks on the network: the reply is queued and written by the transport's
   // sender thread (so the scheduler thread never waits for a slow reader's acknowledgements).
+  // Replies to robot sessions (observe / observe_act / act) are written before queued others.
   // A write the DDS writer refuses is logged ("reply_write_failed") and counted in send_failures().
   void send(wire::Reply reply);
+  // Robot-session requests (observe, observe_act, act): the interactive class of the transport.
+  static bool is_session_kind(const wire::Request& r);
   std::uint64_t send_failures() const { return send_failures_.load(); }
   // Stops the reader threads (no new requests), finishes what the workers hold, joins them.
   void stop();
   std::uint64_t received() const { return received_.load(); }
 
  private:
+  // A worker takes its robot-session requests before the others (each class in arrival order;
+  // a session's requests are all of one class, so its frames stay in order).
   struct Worker {
     std::mutex mutex;
     std::condition_variable cv;
-    std::deque<wire::Request> queue;
+    std::deque<wire::Request> queue[2];  // [0] robot sessions, [1] everything else
     std::thread thread;
   };
   void read_loop(eprosima::fastdds::dds::DataReader* reader);
@@ -64,7 +71,7 @@ class DdsTransport {
   eprosima::fastdds::dds::DataWriter* reply_writer_ = nullptr;
   std::mutex send_mutex_;
   std::condition_variable send_cv_;
-  std::deque<wire::Reply> send_queue_;
+  std::deque<wire::Reply> send_queue_[2];  // [0] replies to robot sessions, [1] the others
   bool sending_ = false;
   std::thread sender_;
   std::atomic<std::uint64_t> send_failures_{0};
