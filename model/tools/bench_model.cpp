@@ -114,12 +114,29 @@ int main(int argc, char** argv) {
     AdamWConfig ac;
     ac.lr = 1e-5f;
     AdamW opt(m.params, ac);
+    // The step's phases, timed inside every timed step (medians): where a train step goes.
+    std::vector<double> t_zero, t_fwd, t_bwd, t_opt;
     const Stats step = time_ms(warmup, reps, [&] {
+      using C = std::chrono::steady_clock;
+      const auto t0 = C::now();
       m.params.zero_grad();
+      const auto t1 = C::now();
       m.forward_train(b, st);
+      const auto t2 = C::now();
       m.backward_train(st);
+      const auto t3 = C::now();
       opt.step(m.params);
+      const auto t4 = C::now();
+      const auto ms = [](auto a, auto z) { return std::chrono::duration<double, std::milli>(z - a).count(); };
+      t_zero.push_back(ms(t0, t1));
+      t_fwd.push_back(ms(t1, t2));
+      t_bwd.push_back(ms(t2, t3));
+      t_opt.push_back(ms(t3, t4));
     });
+    const auto median = [](std::vector<double> v) {
+      std::sort(v.begin(), v.end());
+      return v.empty() ? 0.0 : v[v.size() / 2];
+    };
     // decode: one token against a `tokens`-long cache (rolled back after every step)
     KvCache cache = make_cache(m, tokens + 8);
     std::vector<int> ctx(static_cast<size_t>(tokens));
@@ -146,6 +163,10 @@ int main(int argc, char** argv) {
         {"train_step_ms", step.median},
         {"train_step_ms_min", step.min},
         {"train_step_ms_max", step.max},
+        {"train_zero_grad_ms", median(t_zero)},
+        {"train_forward_ms", median(t_fwd)},
+        {"train_backward_ms", median(t_bwd)},
+        {"train_optimizer_ms", median(t_opt)},
         {"decode_ms_per_token", dec.median},
         {"decode_ms_min", dec.min},
         {"decode_ms_max", dec.max},

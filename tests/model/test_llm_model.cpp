@@ -75,6 +75,31 @@ TEST(LlmModel, FiniteDifferencesOfTheWholeModel) {
   EXPECT_EQ(tensors, m.params.size() - 2);
 }
 
+TEST(LlmModel, OneTrainStateReusedAcrossBatchesGivesTheGradientsOfAFreshOne) {
+  // The trainer keeps one TrainState (its activation arena planned once) for every micro-step.
+  Bagel m = tiny_model();
+  const auto samples = tiny_samples(m.cfg, 5);
+  const PackedBatch big = pack(samples, m.cfg), small = pack({samples[1]}, m.cfg);
+  ASSERT_LT(small.seq_len, big.seq_len);
+  TrainState fresh;
+  m.params.zero_grad();
+  m.forward_train(small, fresh);
+  m.backward_train(fresh);
+  const std::vector<float> want(m.params.grads().begin(), m.params.grads().end());
+  TrainState reused;
+  m.decoder.plan_activations(reused.dec, big.seq_len);
+  m.forward_train(big, reused);
+  m.backward_train(reused);
+  m.params.zero_grad();
+  m.forward_train(small, reused);  // shorter: the arena holds the longer batch's values
+  m.backward_train(reused);
+  EXPECT_EQ(reused.out.ce_loss, fresh.out.ce_loss);
+  EXPECT_EQ(reused.out.mse_loss, fresh.out.mse_loss);
+  float worst = 0.f;
+  for (size_t i = 0; i < want.size(); ++i) worst = std::max(worst, std::abs(m.params.grads()[i] - want[i]));
+  EXPECT_EQ(worst, 0.f);
+}
+
 TEST(LlmModel, AdamWLossFallsMonotonicallyOverTwentySteps) {
   Bagel m = tiny_model(5);
   const PackedBatch b = pack(tiny_samples(m.cfg, 21), m.cfg, CeWeighting::LengthReweight);

@@ -463,7 +463,9 @@ StepStats Trainer::train_step(MixtureStream& stream, int sid, int stage_step, in
                        static_cast<std::uint64_t>(stage_step) * 4096 + static_cast<std::uint64_t>(j));
     const model::PackedBatch pb = tasks::to_packed(
         ptrs, inputs, cfg_.loss.length_reweight ? model::CeWeighting::LengthReweight : model::CeWeighting::Mean, ao);
-    model::TrainState st;
+    model::TrainState& st = step_state_;
+    if (!st.dec.arena.planned())
+      model_->decoder.plan_activations(st.dec, std::max(static_cast<int>(cfg_.batch.token_budget), pb.seq_len));
     model_->forward_train(pb, st, lc);
     model_->backward_train(st);
     sums[0] += cfg_.loss.lambda_ce * st.out.ce_loss + cfg_.loss.lambda_map * st.out.mse_loss;

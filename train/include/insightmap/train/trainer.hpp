@@ -88,6 +88,10 @@ class Trainer {
   model::BagelConfig bagel_cfg_;
   tasks::TaskConfig task_cfg_;
   TrainState state_;
+  // The forward/backward state of a micro-step, reused by every micro-step: its activation arena is
+  // planned once for the token budget. (A fresh one per micro-step re-allocated and zero-filled
+  // the whole arena each time: 42 % of a training step went to memset and page faults.)
+  model::TrainState step_state_;
   std::optional<LoadedCheckpoint> resumed_;
   long steps_this_run_ = 0;
   std::string last_checkpoint_;
