@@ -5,7 +5,8 @@ threads 1 and 2, on the reference config, and reports C++ / PyTorch-best ratios.
 * The BLAS in use must be Debian's libopenblas0-pthread (checked with update-alternatives and by
   reading which libraries the peer's process mapped); the kernel OpenBLAS picked is printed.
 * OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE are removed from the peer's environment alone (the C++
-  binary keeps the environment as it is). The peer's numerics are checked (--check) both with and
+  binary keeps the environment as it is). The peer gets the glibc heap settings the C++ binaries
+  make for themselves (PEER_HEAP). The peer's numerics are checked (--check) both with and
   without those variables, and its losses compared.
 * Prints a markdown table and writes a JSON result file (--out).
 
@@ -46,10 +47,18 @@ def last_json(text, what):
     raise RuntimeError("%s printed no JSON line:\n%s" % (what, text[-2000:]))
 
 
+# The glibc heap settings every C++ model binary makes for itself (model/src/param_store.cpp:
+# mallopt M_MMAP_THRESHOLD 32 MiB, M_TRIM_THRESHOLD 1 GiB). Without them PyTorch's tensors of
+# 128 KiB and more are mmap'd and page-faulted afresh on every step, which made its medians 2-4x
+# slower than its fastest reps; with them neither side pays page faults the other does not.
+PEER_HEAP = {"MALLOC_MMAP_THRESHOLD_": str(32 << 20), "MALLOC_TRIM_THRESHOLD_": str(1 << 30)}
+
+
 def peer_env(threads=None):
     env = dict(os.environ)
     for k in PEER_UNSET:
         env.pop(k, None)
+    env.update(PEER_HEAP)
     if threads is not None:
         env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = str(threads)
     return env
