@@ -125,8 +125,13 @@ const ServerInfo& Client::connect() {
 void Client::wait_ready(std::chrono::milliseconds timeout) {
   const auto deadline = Clock::now() + timeout;
   for (;;) {
-    const wire::HealthState h = status().health();
-    if (h == wire::READY) return;
+    const wire::StatusReply st = status();
+    const wire::HealthState h = st.health();
+    if (h == wire::READY) {
+      // A handshake answered while LOADING carries no model yet: take the one now serving.
+      if (info_) info_->model = st.model();
+      return;
+    }
     if (Clock::now() >= deadline)
       throw TimeoutError("server not READY within " + std::to_string(timeout.count()) + " ms (health " +
                          (h == wire::LOADING ? "LOADING" : "DRAINING") + ")");

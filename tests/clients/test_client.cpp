@@ -65,9 +65,11 @@ TEST(Client, CallsTimeoutsRetriesResumeAndVersionCheck) {
   auto server = ic::test_support::start_server(130);
   ic::Client c(opts(130, "calls"));
   ic::test_support::wait_ready(c, *server);
+  c.wait_ready(std::chrono::seconds(5));
   const auto& info = c.server();
   EXPECT_EQ(info.protocol_version, wire::WIRE_PROTOCOL_VERSION);
   EXPECT_FALSE(info.tasks.empty());
+  EXPECT_EQ(info.model.name(), "test-engine") << "wait_ready names the model the server serves";
 
   // A client of another protocol version gets a clear error naming both versions.
   {

@@ -102,8 +102,9 @@ class Client {
   const ServerInfo& connect();
   bool connected() const { return info_.has_value(); }
   const ServerInfo& server() const;
-  // Polls status until the server reports READY (it answers handshakes while LOADING a model);
-  // throws TimeoutError after `timeout`, naming the last health state seen.
+  // Polls status until the server reports READY (it answers handshakes while LOADING a model),
+  // then sets server().model to the model it serves; throws TimeoutError after `timeout`, naming
+  // the last health state seen.
   void wait_ready(std::chrono::milliseconds timeout);
   // New participant (same client id), then connect() again.
   const ServerInfo& reconnect();
