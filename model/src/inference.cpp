@@ -1,5 +1,7 @@
 #include "insightmap/model/inference.hpp"
 
+#include "insightmap/model/patchify.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <numeric>
@@ -92,12 +94,13 @@ Mat prefill_packed(const Bagel& m, KvCache& c, const std::vector<PrefillPiece>& 
   }
   Mat vit_tok;
   if (vit_rows > 0) {
-    Mat all(vit_rows, pieces[0].kind == PrefillPiece::Kind::vit ? pieces[0].patches.cols() : 0);
+    Mat all(vit_rows, static_cast<Eigen::Index>(m.cfg.vit.num_channels) * m.cfg.vit.patch_size * m.cfg.vit.patch_size);
     Eigen::Index r = 0;
     for (const auto& p : pieces)
       if (p.kind == PrefillPiece::Kind::vit) {
-        if (all.cols() == 0) all.resize(vit_rows, p.patches.cols());
-        if (p.patches.cols() != all.cols()) throw std::invalid_argument("prefill_packed: ViT pieces of different patch widths");
+        if (p.patches.cols() != all.cols())
+          throw std::invalid_argument("prefill_packed: ViT patches of " + std::to_string(p.patches.cols()) +
+                                      " values, the model's are " + std::to_string(all.cols()));
         all.middleRows(r, p.patches.rows()) = p.patches;
         r += p.patches.rows();
       }
@@ -129,10 +132,8 @@ Mat prefill_packed(const Bagel& m, KvCache& c, const std::vector<PrefillPiece>& 
       for (Eigen::Index i = 0; i < p.patches.rows(); ++i) add(vit_tok.row(vit_at + i), false, rope);
       vit_at += p.patches.rows();
     } else {
-      std::vector<int> pid;
-      for (int r = 0; r < p.gh; ++r)
-        for (int q = 0; q < p.gw; ++q) pid.push_back(r * m.cfg.max_latent_size + q);
-      const Mat lat = m.latent_inputs(p.x0, std::vector<float>(static_cast<size_t>(p.x0.rows()), 0.f), pid);
+      const Mat lat = m.latent_inputs(p.x0, std::vector<float>(static_cast<size_t>(p.x0.rows()), 0.f),
+                                      latent_position_ids(p.gh, p.gw, m.cfg.max_latent_size));
       for (Eigen::Index i = 0; i < lat.rows(); ++i) add(lat.row(i), true, rope);
     }
     add(m.embed(m.cfg.tokens.end_of_image), false, rope);
@@ -260,10 +261,8 @@ Mat flow_velocity(const Bagel& m, KvCache& c, const Mat& x_t, float t, int gh, i
   if (x_t.rows() != static_cast<Eigen::Index>(gh) * gw)
     throw std::invalid_argument("flow_velocity: " + std::to_string(x_t.rows()) + " latent tokens for a " +
                                 std::to_string(gh) + "x" + std::to_string(gw) + " grid");
-  std::vector<int> pid;
-  for (int r = 0; r < gh; ++r)
-    for (int q = 0; q < gw; ++q) pid.push_back(r * m.cfg.max_latent_size + q);
-  const Mat lat = m.latent_inputs(x_t, std::vector<float>(static_cast<size_t>(x_t.rows()), t), pid);
+  const Mat lat = m.latent_inputs(x_t, std::vector<float>(static_cast<size_t>(x_t.rows()), t),
+                                  latent_position_ids(gh, gw, m.cfg.max_latent_size));
   const Mat h = flow_query(m, c, lat);
   Mat v(h.rows(), m.cfg.patch_latent_dim());
   ops::linear_forward(v, h, m.params.mat(m.llm2vae_w), m.params.value(m.llm2vae_b));

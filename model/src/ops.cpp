@@ -1,6 +1,6 @@
 #include "insightmap/model/ops.hpp"
 
-#include <omp.h>
+#include "vision_gemm.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -17,43 +17,18 @@ void linear_forward(MatRef y, const CMatRef& x, const CMatRef& W, const float* b
   if (b) y.rowwise() += Eigen::Map<const RowVec>(b, W.rows());
 }
 
-namespace {
 // The decoder's backward calls these outside any parallel region (its forward runs them inside
-// per-row-block tasks instead): split the product over rows of the output, one slice per thread,
-// each slice a serial product over the full inner dimension (the same sums as one thread's).
-// Below ~2 M multiply-adds per thread a product stays on the calling thread.
-template <class F>
-void split_rows(Eigen::Index rows, double madds, F&& f) {
-  const int nt = omp_in_parallel() ? 1 : std::min<int>(omp_get_max_threads(), static_cast<int>(madds / 2e6));
-  if (nt <= 1 || rows < 2) {
-    f(Eigen::Index{0}, rows);
-    return;
-  }
-#pragma omp parallel num_threads(nt)
-  {
-    const Eigen::Index t = omp_get_thread_num(), n = omp_get_num_threads();
-    const Eigen::Index r0 = rows * t / n, r1 = rows * (t + 1) / n;
-    if (r1 > r0) f(r0, r1 - r0);
-  }
-}
-double madds(const CMatRef& a, Eigen::Index out_cols) {
-  return static_cast<double>(a.rows()) * static_cast<double>(a.cols()) * static_cast<double>(out_cols);
-}
-}  // namespace
-
+// per-row-block tasks, where detail::gemm stays serial): each product is split over the model's
+// threads by output slices, each slice a serial product over the full inner dimension.
 void linear_backward_weights(MatRef dW, float* db, const CMatRef& dy, const CMatRef& x) {
   if (dy.rows() == 0) return;
-  // dW rows [r0, r0+n) = output features [r0, r0+n): dy's columns of those features.
-  split_rows(dW.rows(), madds(dy, x.cols()), [&](Eigen::Index r0, Eigen::Index n) {
-    dW.middleRows(r0, n).noalias() += dy.middleCols(r0, n).transpose() * x;
-  });
+  vision::detail::gemm(dW, dy.transpose(), x, /*accumulate=*/true);
   if (db) Eigen::Map<RowVec>(db, dy.cols()) += dy.colwise().sum();
 }
 
 void linear_backward_input(MatRef dx, const CMatRef& dy, const CMatRef& W) {
   if (dy.rows() == 0) return;
-  split_rows(dx.rows(), madds(dy, W.cols()),
-             [&](Eigen::Index r0, Eigen::Index n) { dx.middleRows(r0, n).noalias() += dy.middleRows(r0, n) * W; });
+  vision::detail::gemm(dx, dy, W, /*accumulate=*/true);
 }
 
 // ---- RMSNorm --------------------------------------------------------------------------------------

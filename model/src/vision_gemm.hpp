@@ -1,4 +1,5 @@
-// Private to insightmap_vision: the one matrix-product helper every vision kernel uses.
+// Private to the model libraries: the one threaded matrix-product helper, used by every vision
+// kernel and by the decoder's linear backward (ops.cpp).
 //
 // Why not let Eigen thread its own GEMMs: Eigen's OpenMP GEMM splits one product across threads
 // that synchronise by spinning on shared packed blocks; on a loaded machine (more runnable threads

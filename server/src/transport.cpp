@@ -43,13 +43,15 @@ void DdsTransport::start() {
   readers_.emplace_back([this] { read_loop(frames_reader_); });
 }
 
-bool DdsTransport::is_session_kind(const wire::Request& r) {
-  return r.kind() == wire::REQ_OBSERVE || r.kind() == wire::REQ_OBSERVE_ACT || r.kind() == wire::REQ_ACT;
+namespace {
+// Robot-session requests (observe, observe_act, act): the interactive class of the transport.
+bool is_session_kind(wire::RequestKind k) {
+  return k == wire::REQ_OBSERVE || k == wire::REQ_OBSERVE_ACT || k == wire::REQ_ACT;
 }
+}  // namespace
 
 void DdsTransport::send(wire::Reply reply) {
-  const auto k = reply.kind();
-  const bool robot = k == wire::REQ_OBSERVE || k == wire::REQ_OBSERVE_ACT || k == wire::REQ_ACT;
+  const bool robot = is_session_kind(reply.kind());
   {
     std::lock_guard<std::mutex> lock(send_mutex_);
     send_queue_[robot ? 0 : 1].push_back(std::move(reply));
@@ -111,7 +113,7 @@ void DdsTransport::read_loop(fdds::DataReader* reader) {
       if (reader->take_next_sample(&req, &info) != ReturnCode_t::RETCODE_OK) break;
       if (!info.valid_data) continue;
       ++received_;
-      const bool robot = is_session_kind(req);
+      const bool robot = is_session_kind(req.kind());
       const std::string& key = req.kind() == wire::REQ_ACT ? req.act().session_id()
                                : robot                     ? req.observe().session_id()
                                                            : req.id().client_id();

@@ -43,8 +43,6 @@ class DdsTransport {
   // Replies to robot sessions (observe / observe_act / act) are written before queued others.
   // A write the DDS writer refuses is logged ("reply_write_failed") and counted in send_failures().
   void send(wire::Reply reply);
-  // Robot-session requests (observe, observe_act, act): the interactive class of the transport.
-  static bool is_session_kind(const wire::Request& r);
   std::uint64_t send_failures() const { return send_failures_.load(); }
   // Stops the reader threads (no new requests), finishes what the workers hold, joins them.
   void stop();
