@@ -134,10 +134,9 @@ double NavSession::observe(const FrameInput& frame) {
 std::shared_ptr<const NavSnapshot> NavSession::snapshot() const {
   std::lock_guard<std::mutex> lock(mutex_);
   if (steps_ == 0) throw std::invalid_argument("act.session_id: no frame observed yet in session " + id_);
-  // NavMemory::input() without drawing the map again: observe() drew it with the same spec.
-  tasks::NavigationInput in;
-  in.history = memory_->history();
-  in.current = memory_->observation(memory_->current_state()).clone();
+  // What NavMemory::input() gives, without drawing the map again: observe() drew m_t (map_rgb_)
+  // with the same spec.
+  const std::vector<tasks::LabelledView> history = memory_->history();
   auto s = std::make_shared<NavSnapshot>();
   s->session_id = id_;
   s->instruction = instruction_;
@@ -145,21 +144,21 @@ std::shared_ptr<const NavSnapshot> NavSession::snapshot() const {
   // H_t as the corpus samples it: earlier states only (o_t is shown separately), labels 1..n.
   const auto& poses = memory_->poses();
   const auto sel = tasks::sample_history(memory_->current_state(), memory_->config().history);
-  for (std::size_t k = 0; k < in.history.size(); ++k) {
+  for (std::size_t k = 0; k < history.size(); ++k) {
     View v;
-    v.rgb = in.history[k].rgb;
-    v.label = in.history[k].label;
-    v.yaw = in.history[k].yaw;
+    v.rgb = history[k].rgb;
+    v.label = history[k].label;
+    v.yaw = history[k].yaw;
     v.camera = camera_;
     const int state = k < sel.states.size() ? sel.states[k] : -1;
     if (state >= 0 && state < static_cast<int>(poses.size())) {
       v.T_world_cam = poses[static_cast<std::size_t>(state)];
     } else {
-      v.T_world_cam.translation() = in.history[k].position_world;
+      v.T_world_cam.translation() = history[k].position_world;
     }
     s->history.push_back(v);
   }
-  s->current_rgb = in.current;
+  s->current_rgb = memory_->observation(memory_->current_state()).clone();
   s->map_rgb = map_rgb_.clone();
   s->T_world_cam = last_T_world_cam_;
   return s;
