@@ -147,6 +147,9 @@ Mat Bagel::vit_inputs(const Mat& patches, const std::vector<int>& pos_ids, const
 
 float Bagel::forward_train(const PackedBatch& b, TrainState& st, const LossConfig& lc) {
   b.validate(cfg);
+  // Reads only, through a const view: a non-const access would mark the values changed and make the
+  // decoder pack its weights again (ParamStore::version).
+  const ParamStore& ps = params;
   const int L = b.seq_len, H = cfg.llm.hidden_size;
   st.batch = &b;
   // Expert-sorted order: und tokens first, then gen (each in sequence order).
@@ -161,10 +164,10 @@ float Bagel::forward_train(const PackedBatch& b, TrainState& st, const LossConfi
   for (int i = 0; i < L; ++i) st.inv[static_cast<size_t>(st.perm[static_cast<size_t>(i)])] = i;
 
   Mat x(L, H);
-  const auto E = params.mat(embed_tokens);
+  const auto E = ps.mat(embed_tokens);
   for (size_t i = 0; i < b.text_ids.size(); ++i) x.row(st.inv[static_cast<size_t>(b.text_indexes[i])]) = E.row(b.text_ids[i]);
   if (!b.vit_token_indexes.empty()) {
-    const Mat tok = vit.forward(params, b.vit_patches, b.vit_position_ids, b.vit_seqlens, st.vit);
+    const Mat tok = vit.forward(ps, b.vit_patches, b.vit_position_ids, b.vit_seqlens, st.vit);
     for (size_t i = 0; i < b.vit_token_indexes.size(); ++i)
       x.row(st.inv[static_cast<size_t>(b.vit_token_indexes[i])]) = tok.row(static_cast<Eigen::Index>(i));
   }
@@ -182,7 +185,7 @@ float Bagel::forward_train(const PackedBatch& b, TrainState& st, const LossConfi
     for (int j = 0; j < L; ++j)
       st.mask_sorted(i, j) = full(st.perm[static_cast<size_t>(i)], st.perm[static_cast<size_t>(j)]);
   if (st.dec.arena.planned() && st.dec.arena.max_tokens() < L) st.dec = DecoderActivations();
-  st.h_sorted = decoder.forward(params, x, st.n_und, pos, st.mask_sorted, st.dec);
+  st.h_sorted = decoder.forward(ps, x, st.n_und, pos, st.mask_sorted, st.dec);
 
   LossOutputs& o = st.out;
   o.last_hidden.resize(L, H);
@@ -192,7 +195,7 @@ float Bagel::forward_train(const PackedBatch& b, TrainState& st, const LossConfi
   st.ce_hidden.resize(nce, H);
   for (Eigen::Index i = 0; i < nce; ++i) st.ce_hidden.row(i) = o.last_hidden.row(b.ce_indexes[static_cast<size_t>(i)]);
   o.ce_logits.resize(nce, cfg.llm.vocab_size);
-  ops::linear_forward(o.ce_logits, st.ce_hidden, params.mat(lm_head), nullptr);
+  ops::linear_forward(o.ce_logits, st.ce_hidden, ps.mat(lm_head), nullptr);
   o.ce = ops::cross_entropy_forward(st.ce_probs, o.ce_logits, b.labels);
   // float32 sums then a divide, like torch's ce.sum() / num_tokens for unit weights
   float wsum = 0.f, ce_sum = 0.f;
@@ -218,7 +221,7 @@ float Bagel::forward_train(const PackedBatch& b, TrainState& st, const LossConfi
     o.mse_target.row(j) = b.noise.row(k) - b.latent_clean.row(k);
   }
   o.mse_preds.resize(nm, D);
-  ops::linear_forward(o.mse_preds, st.mse_hidden, params.mat(llm2vae_w), params.value(llm2vae_b));
+  ops::linear_forward(o.mse_preds, st.mse_hidden, ps.mat(llm2vae_w), ps.value(llm2vae_b));
   o.mse = ops::mse_forward(o.mse_preds, o.mse_target);
   float mse_sum = 0.f;
   for (float v : o.mse) mse_sum += v;

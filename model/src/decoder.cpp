@@ -1,5 +1,7 @@
 #include "insightmap/model/decoder.hpp"
 
+#include "packed_weights.hpp"
+
 #include <omp.h>
 
 #include <algorithm>
@@ -60,8 +62,9 @@ struct PreAttn {
   float *rstd1, *qr, *kr;
 };
 
-void pre_attention(const ParamStore& ps, const LlmConfig& c, const DecoderLayerParams& P, const CMatRef& x,
-                   const std::vector<Rows>& rs, PreAttn& o, const ops::RopeTable& rope) {
+void pre_attention(const ParamStore& ps, const detail::PackedWeights& pw, const LlmConfig& c,
+                   const DecoderLayerParams& P, const CMatRef& x, const std::vector<Rows>& rs, PreAttn& o,
+                   const ops::RopeTable& rope) {
   const int hd = c.head_dim(), NH = c.num_attention_heads, NKV = c.num_key_value_heads;
   const auto tasks = row_tasks(rs, omp_get_max_threads());
 #pragma omp parallel for schedule(static, 1) if (tasks.size() > 1)
@@ -69,9 +72,9 @@ void pre_attention(const ParamStore& ps, const LlmConfig& c, const DecoderLayerP
     const Rows& r = tasks[ti];
     const int e = r.e;
     ops::rmsnorm_forward(blk(o.a, r), o.rstd1 + r.r0, blk(x, r), ps.value(P.in_norm[e]), c.rms_norm_eps);
-    ops::linear_forward(blk(o.qp, r), blk(o.a, r), ps.mat(P.q_w[e]), bias(ps, P.q_b[e]));
-    ops::linear_forward(blk(o.kp, r), blk(o.a, r), ps.mat(P.k_w[e]), bias(ps, P.k_b[e]));
-    ops::linear_forward(blk(o.v, r), blk(o.a, r), ps.mat(P.v_w[e]), bias(ps, P.v_b[e]));
+    detail::linear_forward(blk(o.qp, r), blk(o.a, r), ps, P.q_w[e], bias(ps, P.q_b[e]), &pw);
+    detail::linear_forward(blk(o.kp, r), blk(o.a, r), ps, P.k_w[e], bias(ps, P.k_b[e]), &pw);
+    detail::linear_forward(blk(o.v, r), blk(o.a, r), ps, P.v_w[e], bias(ps, P.v_b[e]), &pw);
     // per-head RMSNorm on the (rows*heads, hd) views
     Eigen::Map<const Mat> qpv(&o.qp(r.r0, 0), r.n * NH, hd);
     Eigen::Map<Mat> qv(&o.q(r.r0, 0), r.n * NH, hd);
@@ -91,22 +94,23 @@ struct PostAttn {
   float* rstd2;
 };
 
-void post_attention(const ParamStore& ps, const LlmConfig& c, const DecoderLayerParams& P, const CMatRef& x,
-                    const CMatRef& o, const std::vector<Rows>& rs, PostAttn& s) {
+void post_attention(const ParamStore& ps, const detail::PackedWeights& pw, const LlmConfig& c,
+                    const DecoderLayerParams& P, const CMatRef& x, const CMatRef& o, const std::vector<Rows>& rs,
+                    PostAttn& s) {
   const auto tasks = row_tasks(rs, omp_get_max_threads());
 #pragma omp parallel for schedule(static, 1) if (tasks.size() > 1)
   for (size_t ti = 0; ti < tasks.size(); ++ti) {
     const Rows& r = tasks[ti];
     const int e = r.e;
     auto xm = blk(s.x_mid, r);
-    ops::linear_forward(xm, blk(o, r), ps.mat(P.o_w[e]), nullptr);
+    detail::linear_forward(xm, blk(o, r), ps, P.o_w[e], nullptr, &pw);
     xm += blk(x, r);
     ops::rmsnorm_forward(blk(s.b, r), s.rstd2 + r.r0, xm, ps.value(P.post_norm[e]), c.rms_norm_eps);
-    ops::linear_forward(blk(s.g, r), blk(s.b, r), ps.mat(P.gate[e]), nullptr);
-    ops::linear_forward(blk(s.u, r), blk(s.b, r), ps.mat(P.up[e]), nullptr);
+    detail::linear_forward(blk(s.g, r), blk(s.b, r), ps, P.gate[e], nullptr, &pw);
+    detail::linear_forward(blk(s.u, r), blk(s.b, r), ps, P.up[e], nullptr, &pw);
     ops::swiglu_forward(blk(s.m, r), blk(s.g, r), blk(s.u, r));
     auto out = blk(s.out, r);
-    ops::linear_forward(out, blk(s.m, r), ps.mat(P.down[e]), nullptr);
+    detail::linear_forward(out, blk(s.m, r), ps, P.down[e], nullptr, &pw);
     out += xm;
   }
 }
@@ -160,6 +164,11 @@ void MotDecoder::declare(ParamStore& ps, const LlmConfig& c) {
       P.post_norm[e] = d("post_attention_layernorm", "weight", {H});
     }
   }
+  linear_weights_.clear();
+  for (const auto& P : layers)
+    for (int e = 0; e < 2; ++e)
+      for (ParamId id : {P.q_w[e], P.k_w[e], P.v_w[e], P.o_w[e], P.gate[e], P.up[e], P.down[e]})
+        linear_weights_.push_back(id);
   final_norm[kUnd] = ps.declare(std::string(kPrefix) + "norm.weight", {H}, !c.freeze_und);
   final_norm[kGen] = ps.declare(std::string(kPrefix) + "norm_moe_gen.weight", {H}, true);
 }
@@ -211,8 +220,24 @@ void MotDecoder::plan_activations(DecoderActivations& act, int max_tokens) const
   A.plan(max_tokens);
 }
 
+MotDecoder::PackSlot::PackSlot() : p_(std::make_unique<detail::PackedWeights>()) {}
+MotDecoder::PackSlot::PackSlot(const PackSlot&) : PackSlot() {}
+MotDecoder::PackSlot& MotDecoder::PackSlot::operator=(const PackSlot&) {
+  p_ = std::make_unique<detail::PackedWeights>();
+  return *this;
+}
+MotDecoder::PackSlot::~PackSlot() = default;
+
+const detail::PackedWeights& MotDecoder::packed(const ParamStore& ps) const {
+  packs_.get().refresh(ps, linear_weights_);
+  return packs_.get();
+}
+
+int64_t MotDecoder::weight_packs() const { return packs_.get().packs(); }
+
 Mat MotDecoder::forward(const ParamStore& ps, const Mat& x, int n_und, const std::vector<int>& positions,
                         const BoolMat& allowed, DecoderActivations& act) const {
+  const detail::PackedWeights& pw = packed(ps);
   const auto& c = cfg_;
   const Eigen::Index T = x.rows();
   const int H = c.hidden_size, hd = c.head_dim(), NH = c.num_attention_heads, NKV = c.num_key_value_heads;
@@ -238,14 +263,14 @@ Mat MotDecoder::forward(const ParamStore& ps, const Mat& x, int n_und, const std
     MatMap a = A.mat(S.a, T, H), qp = A.mat(S.qp, T, QD), kp = A.mat(S.kp, T, KD), q = A.mat(S.q, T, QD),
            k = A.mat(S.k, T, KD), v = A.mat(S.v, T, KD);
     PreAttn pre{a, qp, kp, q, k, v, A.data(S.rstd1), A.data(S.qr), A.data(S.kr)};
-    pre_attention(ps, c, P, xin, rs, pre, act.rope);
+    pre_attention(ps, pw, c, P, xin, rs, pre, act.rope);
     MatMap o = A.mat(S.o, T, QD);
     ops::attention_forward(o, A.data(S.P), q, k, v, allowed, shape);
     MatMap out = (l + 1 < c.num_hidden_layers) ? A.mat(act.layer[static_cast<size_t>(l) + 1].x_in, T, H)
                                                : A.mat(act.x_out, T, H);
     PostAttn post{A.mat(S.x_mid, T, H), A.mat(S.b, T, H), A.mat(S.g, T, I), A.mat(S.u, T, I), A.mat(S.m, T, I), out,
                   A.data(S.rstd2)};
-    post_attention(ps, c, P, xin, o, rs, post);
+    post_attention(ps, pw, c, P, xin, o, rs, post);
   }
   return apply_final_norm(ps, c, final_norm, A.mat(act.x_out, T, H), rs, A.data(act.rstd_f));
 }
@@ -348,6 +373,7 @@ Mat MotDecoder::backward(ParamStore& ps, const Mat& dh, DecoderActivations& act)
 Mat MotDecoder::forward_cached(const ParamStore& ps, const Mat& x, int n_und, const std::vector<int>& chunk_index,
                                const std::vector<int>& positions, const BoolMat& allowed_new, KvCache& cache,
                                bool commit) const {
+  const detail::PackedWeights& pw = packed(ps);
   const auto& c = cfg_;
   const Eigen::Index n = x.rows();
   const int H = c.hidden_size, hd = c.head_dim(), NH = c.num_attention_heads, NKV = c.num_key_value_heads;
@@ -376,7 +402,7 @@ Mat MotDecoder::forward_cached(const ParamStore& ps, const Mat& x, int n_und, co
   for (int l = 0; l < c.num_hidden_layers; ++l) {
     const auto& P = layers[static_cast<size_t>(l)];
     PreAttn pre{a, qp, kp, q, k, v, r1.data(), qr.data(), kr.data()};
-    pre_attention(ps, c, P, cur, rs, pre, rope);
+    pre_attention(ps, pw, c, P, cur, rs, pre, rope);
     Mat& K = cache.k[static_cast<size_t>(l)];
     Mat& V = cache.v[static_cast<size_t>(l)];
     for (Eigen::Index i = 0; i < n; ++i) {
@@ -385,7 +411,7 @@ Mat MotDecoder::forward_cached(const ParamStore& ps, const Mat& x, int n_und, co
     }
     ops::attention_forward(o, nullptr, q, K.topRows(Tk), V.topRows(Tk), allowed, shape);
     PostAttn post{xm, b, g, u, m, nxt, r2.data()};
-    post_attention(ps, c, P, cur, o, rs, post);
+    post_attention(ps, pw, c, P, cur, o, rs, post);
     cur.swap(nxt);
   }
   if (commit) cache.len = static_cast<int>(Tk);
@@ -394,6 +420,7 @@ Mat MotDecoder::forward_cached(const ParamStore& ps, const Mat& x, int n_und, co
 
 Mat MotDecoder::forward_decode_batch(const ParamStore& ps, const Mat& x, const std::vector<int>& positions,
                                      const std::vector<KvCache*>& caches) const {
+  const detail::PackedWeights& pw = packed(ps);
   const auto& c = cfg_;
   const Eigen::Index B = x.rows();
   const int H = c.hidden_size, hd = c.head_dim(), NH = c.num_attention_heads, NKV = c.num_key_value_heads;
@@ -418,7 +445,7 @@ Mat MotDecoder::forward_decode_batch(const ParamStore& ps, const Mat& x, const s
   for (int l = 0; l < c.num_hidden_layers; ++l) {
     const auto& P = layers[static_cast<size_t>(l)];
     PreAttn pre{a, qp, kp, q, k, v, r1.data(), qr.data(), kr.data()};
-    pre_attention(ps, c, P, cur, rs, pre, rope);
+    pre_attention(ps, pw, c, P, cur, rs, pre, rope);
     for (Eigen::Index bi = 0; bi < B; ++bi) {
       KvCache& kc = *caches[static_cast<size_t>(bi)];
       Mat& K = kc.k[static_cast<size_t>(l)];
@@ -437,7 +464,7 @@ Mat MotDecoder::forward_decode_batch(const ParamStore& ps, const Mat& x, const s
       }
     }
     PostAttn post{xm, b, g, u, m, nxt, r2.data()};
-    post_attention(ps, c, P, cur, o, rs, post);
+    post_attention(ps, pw, c, P, cur, o, rs, post);
     cur.swap(nxt);
   }
   for (auto* kc : caches) kc->len += 1;

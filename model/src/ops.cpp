@@ -1,5 +1,7 @@
 #include "insightmap/model/ops.hpp"
 
+#include "sgemm.hpp"
+#include "vecmath_kernel.hpp"
 #include "vision_gemm.hpp"
 
 #include <algorithm>
@@ -10,10 +12,12 @@
 
 namespace insightmap::model::ops {
 
+const char* gemm_path() { return kernels::sgemm_path(); }
+
 // ---- linear ---------------------------------------------------------------------------------------
 
 void linear_forward(MatRef y, const CMatRef& x, const CMatRef& W, const float* b) {
-  y.noalias() = x * W.transpose();
+  vision::detail::gemm(y, x, W.transpose(), /*accumulate=*/false);
   if (b) y.rowwise() += Eigen::Map<const RowVec>(b, W.rows());
 }
 
@@ -123,10 +127,20 @@ void rope_backward(MatRef dx, const RopeTable& t, int heads, int head_dim, Eigen
 // ---- SwiGLU ---------------------------------------------------------------------------------------
 
 void swiglu_forward(MatRef h, const CMatRef& g, const CMatRef& u) {
+  if (kernels::use_avx512()) {
+    for (Eigen::Index r = 0; r < h.rows(); ++r) kernels::silu_mul_avx512(h.row(r).data(), g.row(r).data(), u.row(r).data(), h.cols());
+    return;
+  }
   h = (g.array() / (1.f + (-g.array()).exp())) * u.array();
 }
 
 void swiglu_backward(MatRef dg, MatRef du, const CMatRef& dh, const CMatRef& g, const CMatRef& u) {
+  if (kernels::use_avx512()) {
+    for (Eigen::Index r = 0; r < dh.rows(); ++r)
+      kernels::silu_mul_backward_avx512(dg.row(r).data(), du.row(r).data(), dh.row(r).data(), g.row(r).data(),
+                                        u.row(r).data(), dh.cols());
+    return;
+  }
   const auto s = (1.f / (1.f + (-g.array()).exp())).eval();  // sigmoid(g)
   du = dh.array() * g.array() * s;
   // d silu(g)/dg = s (1 + g (1 - s))
@@ -142,13 +156,17 @@ void attention_forward(MatRef o, float* P, const CMatRef& q, const CMatRef& k, c
     throw std::invalid_argument("attention: mask is " + std::to_string(allowed.rows()) + "x" +
                                 std::to_string(allowed.cols()) + ", expected " + std::to_string(Tq) + "x" +
                                 std::to_string(Tk));
-  // keep (0/1) and bias (0/-inf) forms of the mask, shared by every head
-  const Mat keep = allowed.cast<float>();
-  const float ninf = -std::numeric_limits<float>::infinity();
-  const Mat bias = (keep.array() > 0.5f).select(Mat::Zero(Tq, Tk), Mat::Constant(Tq, Tk, ninf));
   for (Eigen::Index r = 0; r < Tq; ++r)
-    if (keep.row(r).sum() == 0.f)
+    if (allowed.row(r).maxCoeff() == 0)
       throw std::invalid_argument("attention: query " + std::to_string(r) + " may attend to no key");
+  const bool fast = kernels::use_avx512();
+  // Portable path: keep (0/1) and bias (0/-inf) forms of the mask, shared by every head.
+  Mat keep, bias;
+  if (!fast) {
+    keep = allowed.cast<float>();
+    const float ninf = -std::numeric_limits<float>::infinity();
+    bias = (keep.array() > 0.5f).select(Mat::Zero(Tq, Tk), Mat::Constant(Tq, Tk, ninf));
+  }
   const int G = s.heads / s.kv_heads;
   const float scale = 1.f / std::sqrt(static_cast<float>(s.head_dim));
   std::vector<float> scratch;
@@ -160,16 +178,21 @@ void attention_forward(MatRef o, float* P, const CMatRef& q, const CMatRef& k, c
   for (int j = 0; j < s.heads; ++j) {
     const int g = j / G;
     Eigen::Map<Mat> S(probs + static_cast<size_t>(j) * Tq * Tk, Tq, Tk);
-    S.noalias() = (q.middleCols(j * s.head_dim, s.head_dim) * scale) *
-                  k.middleCols(g * s.head_dim, s.head_dim).transpose();
-    // masked softmax over keys: the max is taken over allowed keys (masked scores are -inf),
-    // the exp of masked entries is multiplied by 0 so they are exactly 0.
-    S += bias;
-    const Eigen::VectorXf mx = S.rowwise().maxCoeff();
-    S = ((S.colwise() - mx).array().exp() * keep.array()).matrix();
-    const Eigen::VectorXf inv = S.rowwise().sum().cwiseInverse();  // sum >= 1 (the max gives exp(0))
-    S = inv.asDiagonal() * S;
-    o.middleCols(j * s.head_dim, s.head_dim).noalias() = S * v.middleCols(g * s.head_dim, s.head_dim);
+    vision::detail::gemm(S, q.middleCols(j * s.head_dim, s.head_dim), k.middleCols(g * s.head_dim, s.head_dim).transpose(),
+                         false);
+    // masked softmax over keys of scale * S: masked entries are exactly 0
+    if (fast) {
+      for (Eigen::Index r = 0; r < Tq; ++r) kernels::softmax_masked_avx512(S.row(r).data(), allowed.row(r).data(), Tk, scale);
+    } else {
+      // the max is taken over allowed keys (masked scores are -inf), the exp of masked entries is
+      // multiplied by 0.
+      S = S * scale + bias;
+      const Eigen::VectorXf mx = S.rowwise().maxCoeff();
+      S = ((S.colwise() - mx).array().exp() * keep.array()).matrix();
+      const Eigen::VectorXf inv = S.rowwise().sum().cwiseInverse();  // sum >= 1 (the max gives exp(0))
+      S = inv.asDiagonal() * S;
+    }
+    vision::detail::gemm(o.middleCols(j * s.head_dim, s.head_dim), S, v.middleCols(g * s.head_dim, s.head_dim), false);
   }
 }
 
@@ -187,14 +210,17 @@ void attention_backward(MatRef dq, MatRef dk, MatRef dv, const CMatRef& dout, co
     const int g = j / G;
     Eigen::Map<const Mat> Pj(P + static_cast<size_t>(j) * Tq * Tk, Tq, Tk);
     const auto dOj = dout.middleCols(j * hd, hd);
-    dv_part[j].noalias() = Pj.transpose() * dOj;
-    Mat dS = dOj * v.middleCols(g * hd, hd).transpose();  // dP (Tq, Tk)
+    dv_part[j].resize(Tk, hd);
+    vision::detail::gemm(dv_part[j], Pj.transpose(), dOj, false);
+    Mat dS(Tq, Tk);  // dP
+    vision::detail::gemm(dS, dOj, v.middleCols(g * hd, hd).transpose(), false);
     // softmax backward: dS = P * (dP - rowsum(P * dP))
     const Eigen::VectorXf rs = (Pj.array() * dS.array()).rowwise().sum();
     dS = Pj.array() * (dS.array().colwise() - rs.array());
     dS *= scale;
-    dq.middleCols(j * hd, hd).noalias() = dS * k.middleCols(g * hd, hd);
-    dk_part[j].noalias() = dS.transpose() * q.middleCols(j * hd, hd);
+    vision::detail::gemm(dq.middleCols(j * hd, hd), dS, k.middleCols(g * hd, hd), false);
+    dk_part[j].resize(Tk, hd);
+    vision::detail::gemm(dk_part[j], dS.transpose(), q.middleCols(j * hd, hd), false);
   }
   dk.setZero();
   dv.setZero();
@@ -219,6 +245,10 @@ std::vector<float> cross_entropy_forward(Mat& probs, const CMatRef& logits, cons
     if (y < 0 || y >= V)
       throw std::invalid_argument("cross_entropy: label " + std::to_string(y) + " outside [0, " +
                                   std::to_string(V) + ")");
+    if (kernels::use_avx512()) {
+      ce[static_cast<size_t>(i)] = kernels::softmax_lse_avx512(probs.row(i).data(), logits.row(i).data(), V) - logits(i, y);
+      continue;
+    }
     const float mx = logits.row(i).maxCoeff();
     probs.row(i) = (logits.row(i).array() - mx).exp();
     const float sum = probs.row(i).sum();

@@ -59,6 +59,7 @@ void ParamStore::finalize() {
   values_.assign(total_, 0.f);
   grads_.assign(total_, 0.f);
   finalized_ = true;
+  touch();
 }
 
 void ParamStore::check(ParamId id) const {
@@ -77,7 +78,54 @@ ParamId ParamStore::at(const std::string& name) const {
   return id;
 }
 
-float* ParamStore::value(ParamId id) { check(id); return values_.data() + params_[id].offset; }
+namespace {
+uint64_t fresh_version() {
+  static std::atomic<uint64_t> next{0};
+  return next.fetch_add(1, std::memory_order_relaxed) + 1;
+}
+}  // namespace
+
+ParamStore::ParamStore() : version_(fresh_version()) {}
+ParamStore::ParamStore(const ParamStore& o)
+    : params_(o.params_), by_name_(o.by_name_), values_(o.values_), grads_(o.grads_), total_(o.total_),
+      finalized_(o.finalized_), version_(fresh_version()) {}
+ParamStore& ParamStore::operator=(const ParamStore& o) {
+  if (this != &o) {
+    params_ = o.params_;
+    by_name_ = o.by_name_;
+    values_ = o.values_;
+    grads_ = o.grads_;
+    total_ = o.total_;
+    finalized_ = o.finalized_;
+    touch();
+  }
+  return *this;
+}
+ParamStore::ParamStore(ParamStore&& o) noexcept
+    : params_(std::move(o.params_)), by_name_(std::move(o.by_name_)), values_(std::move(o.values_)),
+      grads_(std::move(o.grads_)), total_(o.total_), finalized_(o.finalized_), version_(fresh_version()) {
+  o.touch();
+}
+ParamStore& ParamStore::operator=(ParamStore&& o) noexcept {
+  if (this != &o) {
+    params_ = std::move(o.params_);
+    by_name_ = std::move(o.by_name_);
+    values_ = std::move(o.values_);
+    grads_ = std::move(o.grads_);
+    total_ = o.total_;
+    finalized_ = o.finalized_;
+    touch();
+    o.touch();
+  }
+  return *this;
+}
+void ParamStore::touch() { version_.store(fresh_version(), std::memory_order_relaxed); }
+
+float* ParamStore::value(ParamId id) {
+  check(id);
+  touch();
+  return values_.data() + params_[id].offset;
+}
 const float* ParamStore::value(ParamId id) const { check(id); return values_.data() + params_[id].offset; }
 float* ParamStore::grad(ParamId id) { check(id); return grads_.data() + params_[id].offset; }
 const float* ParamStore::grad(ParamId id) const { check(id); return grads_.data() + params_[id].offset; }
@@ -112,6 +160,7 @@ void ParamStore::zero_grad() { std::fill(grads_.begin(), grads_.end(), 0.f); }
 
 int ParamStore::load(const SafetensorsFile& file, bool strict, const std::string& prefix) {
   if (!finalized_) throw std::logic_error("ParamStore: load() before finalize()");
+  touch();
   int loaded = 0;
   for (ParamId id = 0; id < size(); ++id) {
     const auto& p = params_[id];

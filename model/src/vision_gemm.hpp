@@ -1,18 +1,23 @@
 // Private to the model libraries: the one threaded matrix-product helper, used by every vision
-// kernel and by the decoder's linear backward (ops.cpp).
+// kernel and by the decoder (ops.cpp). The product itself is kernels::sgemm (sgemm.hpp).
 //
 // Why not let Eigen thread its own GEMMs: Eigen's OpenMP GEMM splits one product across threads
 // that synchronise by spinning on shared packed blocks; on a loaded machine (more runnable threads
 // than cores) a spinning thread waits a whole scheduler slice for a descheduled peer, and a VAE
 // step made of hundreds of small products became ~100x slower than single-threaded. Here each
-// thread computes an independent slice of the output with a serial GEMM (Eigen runs serially
-// inside a parallel region), so the only synchronisation is the region's closing barrier.
+// thread computes an independent slice of the output with a serial GEMM, so the only
+// synchronisation is the region's closing barrier.
 #pragma once
 
 #include <Eigen/Core>
 #include <omp.h>
 
+#include "sgemm.hpp"
+
 #include <algorithm>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
 
 namespace insightmap::model::vision::detail {
 
@@ -20,50 +25,66 @@ namespace insightmap::model::vision::detail {
 // parallel region costs far less than that on an idle machine and not much more on a loaded one.
 inline constexpr double kMinGemmWorkPerThread = 2e6;
 
-// Keeps Eigen single-threaded for one product. Eigen asks omp_get_max_threads() on every product,
-// and omp_set_num_threads changes only the calling thread's setting, so this touches no other thread.
-struct SerialEigenScope {
-  int saved = omp_get_max_threads();
-  SerialEigenScope() { omp_set_num_threads(1); }
-  ~SerialEigenScope() { omp_set_num_threads(saved); }
-  SerialEigenScope(const SerialEigenScope&) = delete;
-  SerialEigenScope& operator=(const SerialEigenScope&) = delete;
-};
+// Row and column strides (in elements) of an Eigen expression with direct access: a Matrix,
+// Map, Ref, Block or Transpose of one of them.
+template <class X>
+int64_t row_stride(const X& x) {
+  return X::IsRowMajor ? x.outerStride() : x.innerStride();
+}
+template <class X>
+int64_t col_stride(const X& x) {
+  return X::IsRowMajor ? x.innerStride() : x.outerStride();
+}
 
-// out = a * b (accumulate = false) or out += a * b. a, b, out: Eigen expressions/maps of matching shapes.
+// out = a * b (accumulate = false) or out += a * b, through kernels::sgemm (sgemm.hpp). a, b, out:
+// direct-access Eigen expressions of matching shapes; out has unit column stride (row-major).
+template <class Out, class A, class B>
+void serial_gemm(Out&& out, const A& a, const B& b, bool accumulate) {
+  kernels::GemmArgs g;
+  g.M = out.rows();
+  g.N = out.cols();
+  g.K = a.cols();
+  g.a = a.data();
+  g.rsa = row_stride(a);
+  g.csa = col_stride(a);
+  g.b = b.data();
+  g.rsb = row_stride(b);
+  g.csb = col_stride(b);
+  g.c = out.data();
+  g.ldc = row_stride(out);
+  g.accumulate = accumulate;
+  if (a.rows() != g.M || b.cols() != g.N || b.rows() != g.K || (g.M > 1 && g.N > 1 && col_stride(out) != 1))
+    throw std::invalid_argument("gemm: shapes (" + std::to_string(a.rows()) + "x" + std::to_string(a.cols()) +
+                                ") * (" + std::to_string(b.rows()) + "x" + std::to_string(b.cols()) + ") -> (" +
+                                std::to_string(g.M) + "x" + std::to_string(g.N) + ") or a non-row-major output");
+  if (g.M == 1) g.ldc = g.N;
+  kernels::sgemm(g);
+}
+
+// The same, split over the OpenMP threads by output slices when the product is large enough and
+// the caller is not already inside a parallel region.
 template <class Out, class A, class B>
 void gemm(Out&& out, const A& a, const B& b, bool accumulate) {
   const double work = static_cast<double>(out.rows()) * static_cast<double>(out.cols()) * static_cast<double>(a.cols());
   const int nt = omp_in_parallel() ? 1
                                    : std::min<int>(omp_get_max_threads(), static_cast<int>(work / kMinGemmWorkPerThread));
   if (nt <= 1) {
-    const SerialEigenScope serial;
-    if (accumulate)
-      out.noalias() += a * b;
-    else
-      out.noalias() = a * b;
+    serial_gemm(out, a, b, accumulate);
     return;
   }
+  // Slices are whole multiples of 32 columns (the kernel's panel width) where the output is split by columns.
   const bool by_cols = out.cols() >= out.rows();
+  const Eigen::Index len = by_cols ? out.cols() : out.rows(), unit = by_cols ? 32 : 1;
+  const Eigen::Index units = (len + unit - 1) / unit;
 #pragma omp parallel num_threads(nt)
   {
     const int t = omp_get_thread_num(), n = omp_get_num_threads();
-    const Eigen::Index len = by_cols ? out.cols() : out.rows();
-    const Eigen::Index s0 = len * t / n, s1 = len * (t + 1) / n;
+    const Eigen::Index s0 = std::min(len, units * t / n * unit), s1 = std::min(len, units * (t + 1) / n * unit);
     if (s1 > s0) {
-      if (by_cols) {
-        auto o = out.middleCols(s0, s1 - s0);
-        if (accumulate)
-          o.noalias() += a * b.middleCols(s0, s1 - s0);
-        else
-          o.noalias() = a * b.middleCols(s0, s1 - s0);
-      } else {
-        auto o = out.middleRows(s0, s1 - s0);
-        if (accumulate)
-          o.noalias() += a.middleRows(s0, s1 - s0) * b;
-        else
-          o.noalias() = a.middleRows(s0, s1 - s0) * b;
-      }
+      if (by_cols)
+        serial_gemm(out.middleCols(s0, s1 - s0), a, b.middleCols(s0, s1 - s0), accumulate);
+      else
+        serial_gemm(out.middleRows(s0, s1 - s0), a.middleRows(s0, s1 - s0), b, accumulate);
     }
   }
 }

@@ -5,6 +5,7 @@
 #include "insightmap/model/adamw.hpp"
 #include "insightmap/model/bagel.hpp"
 #include "insightmap/model/inference.hpp"
+#include "insightmap/model/ops.hpp"
 
 #include <CLI/CLI.hpp>
 #include <Eigen/Core>
@@ -46,7 +47,7 @@ int main(int argc, char** argv) {
   CLI::App app{"Benchmark the BAGEL MoT decoder (random weights)"};
   int hidden = 256, layers = 6, heads = 8, kv_heads = 2, inter = 1024, vocab = 2048, tokens = 320, gen = 64;
   int threads = 1, reps = 5, warmup = 1, decode_reps = 50;
-  bool as_json = false;
+  bool as_json = false, forward_only = false;
   app.add_option("--hidden", hidden)->check(CLI::PositiveNumber);
   app.add_option("--layers", layers)->check(CLI::PositiveNumber);
   app.add_option("--heads", heads)->check(CLI::PositiveNumber);
@@ -60,6 +61,7 @@ int main(int argc, char** argv) {
   app.add_option("--warmup", warmup)->check(CLI::Range(0, 100));
   app.add_option("--decode-reps", decode_reps)->check(CLI::Range(1, 100000));
   app.add_flag("--json", as_json, "print one JSON line");
+  app.add_flag("--forward-only", forward_only, "time the training forward alone (for profiling it)");
   CLI11_PARSE(app, argc, argv);
   try {
     const int side = static_cast<int>(std::lround(std::sqrt(static_cast<double>(gen))));
@@ -111,6 +113,15 @@ int main(int argc, char** argv) {
     TrainState st;
     m.decoder.plan_activations(st.dec, tokens);
     const Stats fwd = time_ms(warmup, reps, [&] { m.forward_train(b, st); });
+    if (forward_only) {
+      std::cout << nlohmann::json{{"forward_ms", fwd.median}, {"forward_ms_min", fwd.min}, {"forward_ms_max", fwd.max},
+                                  {"gemm", ops::gemm_path()},
+        {"weight_packs", m.decoder.weight_packs()}, {"weight_packs", m.decoder.weight_packs()},
+                                  {"threads", threads}}
+                       .dump()
+                << std::endl;
+      return 0;
+    }
     AdamWConfig ac;
     ac.lr = 1e-5f;
     AdamW opt(m.params, ac);
@@ -179,6 +190,8 @@ int main(int argc, char** argv) {
         {"gen_tokens", gen},
         {"params", static_cast<double>(m.params.total_floats())},
         {"activation_arena_mb", static_cast<double>(st.dec.arena.total_floats()) * 4 / (1024.0 * 1024.0)},
+        {"gemm", ops::gemm_path()},
+        {"weight_packs", m.decoder.weight_packs()},
 #ifdef __AVX2__
         {"simd", "avx2"},
 #else

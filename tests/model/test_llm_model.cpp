@@ -59,13 +59,14 @@ TEST(LlmModel, FiniteDifferencesOfTheWholeModel) {
     ASSERT_GT(std::abs(g[best]), 1e-6f) << inf.name << " gets no gradient";
     std::uniform_int_distribution<size_t> pick(0, inf.size - 1);
     for (size_t i : {best, pick(rng), pick(rng)}) {
-      float* v = m.params.value(id) + i;
-      const float v0 = *v;
-      *v = v0 + 1e-2f;
+      // every write goes through value(): a pointer kept across a forward is stale (ParamStore::version)
+      const auto set = [&](float x) { m.params.value(id)[i] = x; };
+      const float v0 = m.params.value(id)[i];
+      set(v0 + 1e-2f);
       const double lp = loss_of(m, b);
-      *v = v0 - 1e-2f;
+      set(v0 - 1e-2f);
       const double lm = loss_of(m, b);
-      *v = v0;
+      set(v0);
       const double fd = (lp - lm) / 2e-2;
       EXPECT_NEAR(fd, g[i], 2e-4 + 3e-2 * std::abs(g[i])) << inf.name << "[" << i << "]";
     }

@@ -14,10 +14,16 @@
 #include "insightmap/model/ops.hpp"
 #include "insightmap/model/param_store.hpp"
 
+#include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
 namespace insightmap::model {
+
+namespace detail {
+class PackedWeights;
+}
 
 enum Expert { kUnd = 0, kGen = 1 };
 
@@ -85,8 +91,29 @@ class MotDecoder {
   ParamId final_norm[2] = {-1, -1};
   std::vector<DecoderLayerParams> layers;
 
+  // How many times the layers' linear weights were packed for the matrix kernel: once per change of
+  // the ParamStore's values (see ParamStore::version), not once per forward.
+  int64_t weight_packs() const;
+
  private:
+  // The packed W^T of every layer's linear weights (model/src/packed_weights.hpp); a copy of the
+  // decoder starts with none of its own.
+  class PackSlot {
+   public:
+    PackSlot();
+    PackSlot(const PackSlot&);
+    PackSlot& operator=(const PackSlot&);
+    ~PackSlot();
+    detail::PackedWeights& get() const { return *p_; }
+
+   private:
+    std::unique_ptr<detail::PackedWeights> p_;
+  };
+  const detail::PackedWeights& packed(const ParamStore& ps) const;
+
   LlmConfig cfg_;
+  std::vector<ParamId> linear_weights_;
+  PackSlot packs_;
 };
 
 }  // namespace insightmap::model

@@ -19,6 +19,11 @@ using BoolMat = Eigen::Matrix<uint8_t, Eigen::Dynamic, Eigen::Dynamic, Eigen::Ro
 
 namespace ops {
 
+// Which kernels this process runs: "avx512" (the project's own matrix product and element-wise
+// kernels, chosen at run time where the CPU has AVX-512) or "blas" (OpenBLAS products and portable
+// element-wise code; also forced by INSIGHTMAP_KERNELS=portable in the environment).
+const char* gemm_path();
+
 // ---- linear: y (T, out) = x (T, in) W^T (+ b) -------------------------------------------------
 void linear_forward(MatRef y, const CMatRef& x, const CMatRef& W, const float* b);
 // dW += dy^T x, db += colsum(dy) (db may be null: no bias).

@@ -7,6 +7,8 @@
 #include "insightmap/model/safetensors.hpp"
 #include "insightmap/model/tensor.hpp"
 
+#include <atomic>
+#include <cstdint>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -25,6 +27,12 @@ struct ParamInfo {
 
 class ParamStore {
  public:
+  ParamStore();
+  ParamStore(const ParamStore& o);
+  ParamStore& operator=(const ParamStore& o);
+  ParamStore(ParamStore&& o) noexcept;
+  ParamStore& operator=(ParamStore&& o) noexcept;
+
   // Planning: declare before finalize(). Throws on a duplicate name or after finalize().
   ParamId declare(const std::string& name, const Shape& shape, bool trainable = true);
   // Allocates the arenas (values zero-initialised). Throws if called twice.
@@ -37,6 +45,9 @@ class ParamStore {
   ParamId at(const std::string& name) const;    // throws naming the parameter
   size_t total_floats() const { return total_; }
 
+  // Non-const access marks the values changed (version()). Write through the pointer before the
+  // next forward that reads them, and fetch it again for a later write: the decoder keeps its
+  // weights packed while the version stays the same.
   float* value(ParamId id);
   const float* value(ParamId id) const;
   float* grad(ParamId id);
@@ -49,7 +60,10 @@ class ParamStore {
   ConstVecMap vec(ParamId id) const;
   VecMap grad_vec(ParamId id);
 
-  std::vector<float>& values() { return values_; }
+  std::vector<float>& values() {
+    touch();
+    return values_;
+  }
   const std::vector<float>& values() const { return values_; }
   std::vector<float>& grads() { return grads_; }
   const std::vector<float>& grads() const { return grads_; }
@@ -63,6 +77,12 @@ class ParamStore {
   // Writes the parameters (optionally only those whose name starts with `only_prefix`) atomically.
   void save(const std::string& path, const std::string& only_prefix = "",
             const std::map<std::string, std::string>& metadata = {}) const;
+  // Changes on every non-const access to the values (value, mat, vec, values, load) and differs
+  // between stores (copies included), so anything derived from the values (the decoder's packed
+  // weights) is current exactly while (store, version) is unchanged. Reads through a const store
+  // leave it alone.
+  uint64_t version() const { return version_.load(std::memory_order_relaxed); }
+
   // The gradients under the parameter names (for comparison with a reference dump).
   std::vector<NamedTensor> grads_named() const;
 
@@ -73,6 +93,8 @@ class ParamStore {
   std::vector<float> values_, grads_;
   size_t total_ = 0;
   bool finalized_ = false;
+  std::atomic<uint64_t> version_;
+  void touch();
 };
 
 }  // namespace insightmap::model

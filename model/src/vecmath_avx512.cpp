@@ -1,0 +1,110 @@
+// AVX-512 element-wise kernels (declared in vecmath_kernel.hpp); compiled for AVX-512 alone, with the
+// same rules as sgemm_avx512.cpp: no standard-library header, nothing inline with external linkage.
+#include <immintrin.h>
+
+#include "vecmath_kernel.hpp"
+
+namespace insightmap::model::kernels {
+namespace {
+
+inline __mmask16 lanes(int64_t n) {
+  return n >= 16 ? static_cast<__mmask16>(0xFFFF) : n <= 0 ? 0 : static_cast<__mmask16>((1u << n) - 1u);
+}
+
+// exp(x): x = n ln2 + r with |r| <= ln2 / 2, exp(r) by Cephes' expf polynomial, times 2^n by
+// scalef (which also gives 0 below the float range and +inf above it).
+inline __m512 exp16(__m512 x) {
+  x = _mm512_max_ps(x, _mm512_set1_ps(-104.f));
+  x = _mm512_min_ps(x, _mm512_set1_ps(88.8f));
+  const __m512 n = _mm512_roundscale_ps(_mm512_mul_ps(x, _mm512_set1_ps(1.44269504088896341f)),
+                                        _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  __m512 r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693359375f), x);
+  r = _mm512_fnmadd_ps(n, _mm512_set1_ps(-2.12194440e-4f), r);
+  __m512 p = _mm512_set1_ps(1.9875691500e-4f);
+  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.3981999507e-3f));
+  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(8.3334519073e-3f));
+  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(4.1665795894e-2f));
+  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.6666665459e-1f));
+  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(5.0000001201e-1f));
+  p = _mm512_fmadd_ps(p, _mm512_mul_ps(r, r), _mm512_add_ps(r, _mm512_set1_ps(1.f)));
+  return _mm512_scalef_ps(p, n);
+}
+
+inline __m512 sigmoid16(__m512 g) {
+  const __m512 one = _mm512_set1_ps(1.f);
+  return _mm512_div_ps(one, _mm512_add_ps(one, exp16(_mm512_sub_ps(_mm512_setzero_ps(), g))));
+}
+
+}  // namespace
+
+void softmax_masked_avx512(float* s, const uint8_t* allowed, int64_t n, float scale) {
+  const __m512 sc = _mm512_set1_ps(scale), ninf = _mm512_set1_ps(-__builtin_inff());
+  __m512 mx = ninf;
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    const __mmask16 ok = _mm512_mask_cmpneq_epi32_mask(
+        in, _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(in, allowed + j)), _mm512_setzero_si512());
+    mx = _mm512_mask_max_ps(mx, ok, mx, _mm512_mul_ps(_mm512_maskz_loadu_ps(in, s + j), sc));
+  }
+  const __m512 m = _mm512_set1_ps(_mm512_reduce_max_ps(mx));
+  __m512 sum = _mm512_setzero_ps();
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    const __mmask16 ok = _mm512_mask_cmpneq_epi32_mask(
+        in, _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(in, allowed + j)), _mm512_setzero_si512());
+    const __m512 e = _mm512_maskz_mov_ps(ok, exp16(_mm512_fmsub_ps(_mm512_maskz_loadu_ps(in, s + j), sc, m)));
+    sum = _mm512_add_ps(sum, e);
+    _mm512_mask_storeu_ps(s + j, in, e);
+  }
+  const __m512 inv = _mm512_set1_ps(1.f / _mm512_reduce_add_ps(sum));
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    _mm512_mask_storeu_ps(s + j, in, _mm512_mul_ps(_mm512_maskz_loadu_ps(in, s + j), inv));
+  }
+}
+
+float softmax_lse_avx512(float* p, const float* x, int64_t n) {
+  __m512 mx = _mm512_set1_ps(-__builtin_inff());
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    mx = _mm512_mask_max_ps(mx, in, mx, _mm512_maskz_loadu_ps(in, x + j));
+  }
+  const float mxs = _mm512_reduce_max_ps(mx);
+  const __m512 m = _mm512_set1_ps(mxs);
+  __m512 sum = _mm512_setzero_ps();
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    const __m512 e = _mm512_maskz_mov_ps(in, exp16(_mm512_sub_ps(_mm512_maskz_loadu_ps(in, x + j), m)));
+    sum = _mm512_add_ps(sum, e);
+    _mm512_mask_storeu_ps(p + j, in, e);
+  }
+  const float total = _mm512_reduce_add_ps(sum);
+  const __m512 inv = _mm512_set1_ps(1.f / total);
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    _mm512_mask_storeu_ps(p + j, in, _mm512_mul_ps(_mm512_maskz_loadu_ps(in, p + j), inv));
+  }
+  return __builtin_logf(total) + mxs;
+}
+
+void silu_mul_avx512(float* h, const float* g, const float* u, int64_t n) {
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    const __m512 gv = _mm512_maskz_loadu_ps(in, g + j);
+    _mm512_mask_storeu_ps(h + j, in, _mm512_mul_ps(_mm512_mul_ps(gv, sigmoid16(gv)), _mm512_maskz_loadu_ps(in, u + j)));
+  }
+}
+
+void silu_mul_backward_avx512(float* dg, float* du, const float* dh, const float* g, const float* u, int64_t n) {
+  const __m512 one = _mm512_set1_ps(1.f);
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    const __m512 gv = _mm512_maskz_loadu_ps(in, g + j), dhv = _mm512_maskz_loadu_ps(in, dh + j);
+    const __m512 s = sigmoid16(gv);
+    _mm512_mask_storeu_ps(du + j, in, _mm512_mul_ps(dhv, _mm512_mul_ps(gv, s)));
+    const __m512 d = _mm512_fmadd_ps(gv, _mm512_sub_ps(one, s), one);  // 1 + g (1 - s)
+    _mm512_mask_storeu_ps(dg + j, in, _mm512_mul_ps(_mm512_mul_ps(dhv, _mm512_maskz_loadu_ps(in, u + j)), _mm512_mul_ps(s, d)));
+  }
+}
+
+}  // namespace insightmap::model::kernels

@@ -1,0 +1,21 @@
+// Private: the AVX-512 element-wise kernels (vecmath_avx512.cpp), to be called only where
+// kernels::use_avx512() (sgemm.hpp) is true; ops.cpp holds the portable versions beside the calls.
+// Plain declarations and <cstdint> alone, as sgemm_kernel.hpp. exp is a degree-6 polynomial after
+// range reduction (Cephes' expf scheme): within 2 ulp of std::exp over the float range.
+#pragma once
+
+#include <cstdint>
+
+namespace insightmap::model::kernels {
+
+// s[0, n) = softmax(scale * s) over the entries with allowed[j] != 0; the others become exactly 0.
+// At least one entry must be allowed.
+void softmax_masked_avx512(float* s, const uint8_t* allowed, int64_t n, float scale);
+// p[0, n) = softmax(x); returns log(sum_j exp(x_j)) (the log-sum-exp).
+float softmax_lse_avx512(float* p, const float* x, int64_t n);
+// h = silu(g) * u, silu(g) = g / (1 + exp(-g)).
+void silu_mul_avx512(float* h, const float* g, const float* u, int64_t n);
+// du = dh * silu(g); dg = dh * u * s * (1 + g (1 - s)) with s = sigmoid(g).
+void silu_mul_backward_avx512(float* dg, float* du, const float* dh, const float* g, const float* u, int64_t n);
+
+}  // namespace insightmap::model::kernels

@@ -1,0 +1,180 @@
+// The matrix-product and element-wise kernels (model/src/sgemm*.{hpp,cpp}, vecmath_*): every
+// shape class, stride pattern and edge the kernel has, against a double-precision reference. The
+// same executable also runs with INSIGHTMAP_KERNELS=portable (tests/model/llm.cmake), where the
+// products go to OpenBLAS through the same adapter and the AVX-512-only cases skip.
+#include "sgemm.hpp"
+#include "vecmath_kernel.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <string>
+#include <vector>
+
+using namespace insightmap::model::kernels;
+
+namespace {
+
+struct Operand {
+  std::vector<float> data;
+  int64_t rs = 0, cs = 0;
+  float at(int64_t i, int64_t j) const { return data[static_cast<size_t>(i * rs + j * cs)]; }
+};
+
+// rows x cols stored row-major (trans = false) or column-major (trans = true), with `pad` extra
+// elements per line so no stride equals the size.
+Operand random_operand(int64_t rows, int64_t cols, bool trans, int64_t pad, std::mt19937& rng) {
+  std::normal_distribution<float> n(0.f, 1.f);
+  Operand o;
+  const int64_t lines = trans ? cols : rows, len = (trans ? rows : cols) + pad;
+  o.data.resize(static_cast<size_t>(std::max<int64_t>(1, lines * len)));
+  for (float& v : o.data) v = n(rng);
+  o.rs = trans ? 1 : len;
+  o.cs = trans ? len : 1;
+  return o;
+}
+
+void check_product(int64_t M, int64_t N, int64_t K, bool ta, bool tb, bool accumulate, std::mt19937& rng) {
+  const Operand A = random_operand(M, K, ta, 3, rng), B = random_operand(K, N, tb, 5, rng);
+  const int64_t ldc = N + 7;
+  std::vector<float> C(static_cast<size_t>(M * ldc), 0.f);
+  std::normal_distribution<float> n(0.f, 1.f);
+  for (float& v : C) v = n(rng);
+  const std::vector<float> C0 = C;
+  GemmArgs g;
+  g.M = M;
+  g.N = N;
+  g.K = K;
+  g.a = A.data.data();
+  g.rsa = A.rs;
+  g.csa = A.cs;
+  g.b = B.data.data();
+  g.rsb = B.rs;
+  g.csb = B.cs;
+  g.c = C.data();
+  g.ldc = ldc;
+  g.accumulate = accumulate;
+  sgemm(g);
+  const std::string what = std::to_string(M) + "x" + std::to_string(N) + "x" + std::to_string(K) + (ta ? " At" : "") +
+                           (tb ? " Bt" : "") + (accumulate ? " +=" : "");
+  for (int64_t i = 0; i < M; ++i) {
+    for (int64_t j = 0; j < ldc; ++j) {
+      const size_t at = static_cast<size_t>(i * ldc + j);
+      if (j >= N) {  // past the row's end: untouched
+        ASSERT_EQ(C[at], C0[at]) << what << " wrote outside C at (" << i << ", " << j << ")";
+        continue;
+      }
+      double ref = accumulate ? C0[at] : 0.0;
+      for (int64_t p = 0; p < K; ++p) ref += static_cast<double>(A.at(i, p)) * B.at(p, j);
+      ASSERT_NEAR(C[at], ref, 1e-4 * (1.0 + std::sqrt(static_cast<double>(K)))) << what << " at (" << i << ", " << j << ")";
+    }
+  }
+  // The same product through a B packed beforehand (the decoder's weights): bit-identical.
+  std::vector<float> Cp = C0;
+  g.c = Cp.data();
+  const PackedB packed(K, N, B.data.data(), B.rs, B.cs);
+  sgemm(g, packed);
+  ASSERT_EQ(Cp, C) << what << " with B packed beforehand";
+}
+
+}  // namespace
+
+TEST(Sgemm, MatchesADoublePrecisionReferenceForEveryEdgeAndTransposition) {
+  std::mt19937 rng(3);
+  // rows: below the kernel's minimum, one sliver edge, several slivers and a second M block;
+  // columns: vectors, panel edges (31, 33), a second N block; depth: empty, short, a second K block.
+  for (int64_t M : {1, 3, 4, 13, 97, 130})
+    for (int64_t N : {1, 17, 33, 64})
+      for (int64_t K : {0, 1, 19, 300})
+        for (int t = 0; t < 4; ++t) check_product(M, N, K, t & 1, t & 2, (M + N + K + t) % 2 == 0, rng);
+  check_product(40, 1100, 40, false, true, false, rng);  // more than one N block (1024 columns)
+  check_product(24, 70, 600, true, false, true, rng);    // three K blocks
+}
+
+TEST(Sgemm, ReportsItsPathAndRejectsBadShapes) {
+  const std::string path = sgemm_path();
+  EXPECT_TRUE(path == "avx512" || path == "blas") << path;
+  std::vector<float> a(4), b(4), c(4);
+  GemmArgs g;
+  g.M = 2;
+  g.N = 2;
+  g.K = 2;
+  g.a = a.data();
+  g.rsa = 2;
+  g.csa = 1;
+  g.b = b.data();
+  g.rsb = 2;
+  g.csb = 1;
+  g.c = c.data();
+  g.ldc = 1;  // < N
+  EXPECT_THROW(sgemm(g), std::invalid_argument);
+  g.ldc = 2;
+  const PackedB wrong(3, 2, b.data(), 2, 1);
+  EXPECT_THROW(sgemm(g, wrong), std::invalid_argument);
+}
+
+namespace {
+std::vector<float> randoms(size_t n, float scale, std::mt19937& rng) {
+  std::normal_distribution<float> d(0.f, scale);
+  std::vector<float> v(n);
+  for (float& x : v) x = d(rng);
+  return v;
+}
+}  // namespace
+
+TEST(Vecmath, MaskedSoftmaxMatchesTheReferenceAndZeroesMaskedKeys) {
+  if (!use_avx512()) GTEST_SKIP() << "AVX-512 kernels off on this machine";
+  std::mt19937 rng(5);
+  for (int64_t n : {1, 15, 16, 17, 320, 1000}) {
+    std::vector<float> s = randoms(static_cast<size_t>(n), 8.f, rng);
+    const std::vector<float> s0 = s;
+    std::vector<uint8_t> ok(static_cast<size_t>(n));
+    for (int64_t j = 0; j < n; ++j) ok[static_cast<size_t>(j)] = (j % 3 != 1) || n == 1;
+    const float scale = 0.35f;
+    softmax_masked_avx512(s.data(), ok.data(), n, scale);
+    double mx = -1e300, sum = 0;
+    for (int64_t j = 0; j < n; ++j)
+      if (ok[static_cast<size_t>(j)]) mx = std::max(mx, static_cast<double>(scale) * s0[static_cast<size_t>(j)]);
+    for (int64_t j = 0; j < n; ++j)
+      if (ok[static_cast<size_t>(j)]) sum += std::exp(scale * s0[static_cast<size_t>(j)] - mx);
+    for (int64_t j = 0; j < n; ++j) {
+      const size_t i = static_cast<size_t>(j);
+      if (!ok[i]) {
+        ASSERT_EQ(s[i], 0.f) << "masked key " << j << " of " << n;
+        continue;
+      }
+      const double ref = std::exp(scale * s0[i] - mx) / sum;
+      ASSERT_NEAR(s[i], ref, 2e-7 + 3e-6 * ref) << j << " of " << n;
+    }
+  }
+}
+
+TEST(Vecmath, SoftmaxLogSumExpAndSwiGluMatchTheReference) {
+  if (!use_avx512()) GTEST_SKIP() << "AVX-512 kernels off on this machine";
+  std::mt19937 rng(6);
+  for (int64_t n : {3, 16, 2049}) {
+    // wide range, including arguments whose exp under- or overflows without the max shift
+    std::vector<float> x = randoms(static_cast<size_t>(n), 30.f, rng), p(static_cast<size_t>(n));
+    const float lse = softmax_lse_avx512(p.data(), x.data(), n);
+    double mx = -1e300, sum = 0;
+    for (float v : x) mx = std::max(mx, static_cast<double>(v));
+    for (float v : x) sum += std::exp(v - mx);
+    EXPECT_NEAR(lse, std::log(sum) + mx, 1e-5 * (1 + std::abs(mx)));
+    for (size_t i = 0; i < x.size(); ++i) ASSERT_NEAR(p[i], std::exp(x[i] - mx) / sum, 2e-7 + 3e-6 * p[i]);
+
+    const std::vector<float> g = randoms(static_cast<size_t>(n), 6.f, rng), u = randoms(static_cast<size_t>(n), 1.f, rng),
+                             dh = randoms(static_cast<size_t>(n), 1.f, rng);
+    std::vector<float> h(static_cast<size_t>(n)), dg(static_cast<size_t>(n)), du(static_cast<size_t>(n));
+    silu_mul_avx512(h.data(), g.data(), u.data(), n);
+    silu_mul_backward_avx512(dg.data(), du.data(), dh.data(), g.data(), u.data(), n);
+    for (size_t i = 0; i < g.size(); ++i) {
+      const double s = 1.0 / (1.0 + std::exp(-static_cast<double>(g[i])));
+      const double silu = g[i] * s;
+      ASSERT_NEAR(h[i], silu * u[i], 1e-6 * (1 + std::abs(silu * u[i]))) << g[i];
+      ASSERT_NEAR(du[i], dh[i] * silu, 1e-6 * (1 + std::abs(dh[i] * silu))) << g[i];
+      const double dgr = dh[i] * u[i] * s * (1 + g[i] * (1 - s));
+      ASSERT_NEAR(dg[i], dgr, 1e-6 * (1 + std::abs(dgr))) << g[i];
+    }
+  }
+}
