@@ -2,10 +2,12 @@
 
 #include <Eigen/Core>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
 #include <utility>
+#include <vector>
 
 namespace insightmap::model {
 
@@ -37,13 +39,30 @@ void AdamW::step(ParamStore& ps) {
   const float bc2 = 1.f - std::pow(b2, static_cast<float>(t_));
   const float step = cfg_.lr / bc1;
   const float bc2_sqrt = std::sqrt(bc2);
+  // The update is element-wise: run it over cache-sized chunks of every trainable tensor, spread
+  // over the OpenMP threads. Each chunk's three passes then touch memory once, and the result is
+  // the same float for float whatever the chunking or thread count.
+  constexpr Eigen::Index kChunk = 16384;
+  struct Chunk {
+    int id;
+    Eigen::Index begin, n;
+  };
+  std::vector<Chunk> chunks;
   for (int id = 0; id < ps.size(); ++id) {
-    const auto& inf = ps.info(id);
-    if (!inf.trainable) continue;
+    if (!ps.info(id).trainable) continue;
+    const Eigen::Index size = static_cast<Eigen::Index>(ps.info(id).size);
+    for (Eigen::Index b = 0; b < size; b += kChunk) chunks.push_back({id, b, std::min(kChunk, size - b)});
+  }
+  const ParamStore& cps = ps;
+  float* values = ps.values().data();  // the values arena (marks the values changed, once)
+#pragma omp parallel for schedule(dynamic, 8) if (chunks.size() > 64)
+  for (size_t c = 0; c < chunks.size(); ++c) {
+    const Chunk& ch = chunks[c];
+    const auto& inf = cps.info(ch.id);
     const bool decay = cfg_.weight_decay > 0.f && (cfg_.decay_1d || inf.shape.size() > 1);
-    const Eigen::Index n = static_cast<Eigen::Index>(inf.size);
-    Eigen::Map<Eigen::ArrayXf> p(ps.value(id), n), m(m_.data() + inf.offset, n), v(v_.data() + inf.offset, n);
-    Eigen::Map<const Eigen::ArrayXf> g(ps.grad(id), n);
+    const size_t off = inf.offset + static_cast<size_t>(ch.begin);
+    Eigen::Map<Eigen::ArrayXf> p(values + off, ch.n), m(m_.data() + off, ch.n), v(v_.data() + off, ch.n);
+    Eigen::Map<const Eigen::ArrayXf> g(cps.grad(ch.id) + ch.begin, ch.n);
     const float keep = decay ? 1.f - cfg_.lr * cfg_.weight_decay : 1.f;
     // Eigen array expressions: one vectorised pass per line (sqrt included)
     m = b1 * m + (1.f - b1) * g;

@@ -26,24 +26,21 @@ inline std::vector<Rows> expert_rows(Eigen::Index T, Eigen::Index n_und) {
   return r;
 }
 
-// Splits each expert block into up to `parts` row chunks of at least 32 rows, interleaved so that
-// a static round-robin schedule gives every thread a share of both experts. Per-token layers then
-// run as one parallel region per layer half (few fork/joins) with single-threaded GEMMs inside.
-inline std::vector<Rows> row_tasks(const std::vector<Rows>& rs, int parts) {
-  std::vector<std::vector<Rows>> per(rs.size());
-  size_t most = 0;
-  for (size_t i = 0; i < rs.size(); ++i) {
-    const Eigen::Index k = std::max<Eigen::Index>(1, std::min<Eigen::Index>(parts, rs[i].n / 32));
-    for (Eigen::Index c = 0; c < k; ++c) {
-      const Eigen::Index a = rs[i].r0 + rs[i].n * c / k, b = rs[i].r0 + rs[i].n * (c + 1) / k;
-      per[i].push_back({a, b - a, rs[i].e});
+// Cuts the rows into `parts` contiguous runs of (nearly) equal length, at least 32 rows each, and
+// each run at the expert boundary: task list t (one per thread of a parallel region with a static
+// schedule) then does the same number of rows of the same GEMMs, whichever expert they belong to.
+inline std::vector<std::vector<Rows>> row_tasks(const std::vector<Rows>& rs, int parts) {
+  Eigen::Index T = 0;
+  for (const Rows& r : rs) T = std::max(T, r.r0 + r.n);
+  const int n = static_cast<int>(std::max<Eigen::Index>(1, std::min<Eigen::Index>(parts, T / 32)));
+  std::vector<std::vector<Rows>> out(static_cast<size_t>(n));
+  for (int t = 0; t < n; ++t) {
+    const Eigen::Index a = T * t / n, b = T * (t + 1) / n;
+    for (const Rows& r : rs) {
+      const Eigen::Index lo = std::max(a, r.r0), hi = std::min(b, r.r0 + r.n);
+      if (hi > lo) out[static_cast<size_t>(t)].push_back({lo, hi - lo, r.e});
     }
-    most = std::max(most, per[i].size());
   }
-  std::vector<Rows> out;
-  for (size_t c = 0; c < most; ++c)
-    for (auto& p : per)
-      if (c < p.size()) out.push_back(p[c]);
   return out;
 }
 
@@ -67,24 +64,24 @@ void pre_attention(const ParamStore& ps, const detail::PackedWeights& pw, const 
                    const ops::RopeTable& rope) {
   const int hd = c.head_dim(), NH = c.num_attention_heads, NKV = c.num_key_value_heads;
   const auto tasks = row_tasks(rs, omp_get_max_threads());
-#pragma omp parallel for schedule(static, 1) if (tasks.size() > 1)
-  for (size_t ti = 0; ti < tasks.size(); ++ti) {
-    const Rows& r = tasks[ti];
-    const int e = r.e;
-    ops::rmsnorm_forward(blk(o.a, r), o.rstd1 + r.r0, blk(x, r), ps.value(P.in_norm[e]), c.rms_norm_eps);
-    detail::linear_forward(blk(o.qp, r), blk(o.a, r), ps, P.q_w[e], bias(ps, P.q_b[e]), &pw);
-    detail::linear_forward(blk(o.kp, r), blk(o.a, r), ps, P.k_w[e], bias(ps, P.k_b[e]), &pw);
-    detail::linear_forward(blk(o.v, r), blk(o.a, r), ps, P.v_w[e], bias(ps, P.v_b[e]), &pw);
-    // per-head RMSNorm on the (rows*heads, hd) views
-    Eigen::Map<const Mat> qpv(&o.qp(r.r0, 0), r.n * NH, hd);
-    Eigen::Map<Mat> qv(&o.q(r.r0, 0), r.n * NH, hd);
-    ops::rmsnorm_forward(qv, o.qr + r.r0 * NH, qpv, ps.value(P.q_norm[e]), c.rms_norm_eps);
-    Eigen::Map<const Mat> kpv(&o.kp(r.r0, 0), r.n * NKV, hd);
-    Eigen::Map<Mat> kv(&o.k(r.r0, 0), r.n * NKV, hd);
-    ops::rmsnorm_forward(kv, o.kr + r.r0 * NKV, kpv, ps.value(P.k_norm[e]), c.rms_norm_eps);
-    ops::rope_forward(blk(o.q, r), rope, NH, hd, r.r0);
-    ops::rope_forward(blk(o.k, r), rope, NKV, hd, r.r0);
-  }
+#pragma omp parallel for schedule(static, 1) num_threads(static_cast<int>(tasks.size())) if (tasks.size() > 1)
+  for (size_t ti = 0; ti < tasks.size(); ++ti)
+    for (const Rows& r : tasks[ti]) {
+      const int e = r.e;
+      ops::rmsnorm_forward(blk(o.a, r), o.rstd1 + r.r0, blk(x, r), ps.value(P.in_norm[e]), c.rms_norm_eps);
+      detail::linear_forward(blk(o.qp, r), blk(o.a, r), ps, P.q_w[e], bias(ps, P.q_b[e]), &pw);
+      detail::linear_forward(blk(o.kp, r), blk(o.a, r), ps, P.k_w[e], bias(ps, P.k_b[e]), &pw);
+      detail::linear_forward(blk(o.v, r), blk(o.a, r), ps, P.v_w[e], bias(ps, P.v_b[e]), &pw);
+      // per-head RMSNorm on the (rows*heads, hd) views
+      Eigen::Map<const Mat> qpv(&o.qp(r.r0, 0), r.n * NH, hd);
+      Eigen::Map<Mat> qv(&o.q(r.r0, 0), r.n * NH, hd);
+      ops::rmsnorm_forward(qv, o.qr + r.r0 * NH, qpv, ps.value(P.q_norm[e]), c.rms_norm_eps);
+      Eigen::Map<const Mat> kpv(&o.kp(r.r0, 0), r.n * NKV, hd);
+      Eigen::Map<Mat> kv(&o.k(r.r0, 0), r.n * NKV, hd);
+      ops::rmsnorm_forward(kv, o.kr + r.r0 * NKV, kpv, ps.value(P.k_norm[e]), c.rms_norm_eps);
+      ops::rope_forward(blk(o.q, r), rope, NH, hd, r.r0);
+      ops::rope_forward(blk(o.k, r), rope, NKV, hd, r.r0);
+    }
 }
 
 // Per-token part after attention: x_mid = x + o Wo^T; b = RMSNorm(x_mid); m = swiglu(g, u);
@@ -98,47 +95,46 @@ void post_attention(const ParamStore& ps, const detail::PackedWeights& pw, const
                     const DecoderLayerParams& P, const CMatRef& x, const CMatRef& o, const std::vector<Rows>& rs,
                     PostAttn& s) {
   const auto tasks = row_tasks(rs, omp_get_max_threads());
-#pragma omp parallel for schedule(static, 1) if (tasks.size() > 1)
-  for (size_t ti = 0; ti < tasks.size(); ++ti) {
-    const Rows& r = tasks[ti];
-    const int e = r.e;
-    auto xm = blk(s.x_mid, r);
-    detail::linear_forward(xm, blk(o, r), ps, P.o_w[e], nullptr, &pw);
-    xm += blk(x, r);
-    ops::rmsnorm_forward(blk(s.b, r), s.rstd2 + r.r0, xm, ps.value(P.post_norm[e]), c.rms_norm_eps);
-    detail::linear_forward(blk(s.g, r), blk(s.b, r), ps, P.gate[e], nullptr, &pw);
-    detail::linear_forward(blk(s.u, r), blk(s.b, r), ps, P.up[e], nullptr, &pw);
-    ops::swiglu_forward(blk(s.m, r), blk(s.g, r), blk(s.u, r));
-    auto out = blk(s.out, r);
-    detail::linear_forward(out, blk(s.m, r), ps, P.down[e], nullptr, &pw);
-    out += xm;
-  }
+#pragma omp parallel for schedule(static, 1) num_threads(static_cast<int>(tasks.size())) if (tasks.size() > 1)
+  for (size_t ti = 0; ti < tasks.size(); ++ti)
+    for (const Rows& r : tasks[ti]) {
+      const int e = r.e;
+      auto xm = blk(s.x_mid, r);
+      detail::linear_forward(xm, blk(o, r), ps, P.o_w[e], nullptr, &pw);
+      xm += blk(x, r);
+      ops::rmsnorm_forward(blk(s.b, r), s.rstd2 + r.r0, xm, ps.value(P.post_norm[e]), c.rms_norm_eps);
+      detail::linear_forward(blk(s.g, r), blk(s.b, r), ps, P.gate[e], nullptr, &pw);
+      detail::linear_forward(blk(s.u, r), blk(s.b, r), ps, P.up[e], nullptr, &pw);
+      ops::swiglu_forward(blk(s.m, r), blk(s.g, r), blk(s.u, r));
+      auto out = blk(s.out, r);
+      detail::linear_forward(out, blk(s.m, r), ps, P.down[e], nullptr, &pw);
+      out += xm;
+    }
 }
 
 Mat apply_final_norm(const ParamStore& ps, const LlmConfig& c, const ParamId fn[2], const CMatRef& x,
-               const std::vector<Rows>& rs, float* rstd) {
+                     const std::vector<Rows>& rs, float* rstd) {
   Mat h(x.rows(), x.cols());
   std::vector<float> tmp;
   if (!rstd) {
     tmp.resize(static_cast<size_t>(x.rows()));
     rstd = tmp.data();
   }
-  for (const Rows& r : rs)
-    ops::rmsnorm_forward(blk(h, r), rstd + r.r0, blk(x, r), ps.value(fn[r.e]), c.rms_norm_eps);
+  for (const Rows& r : rs) ops::rmsnorm_forward(blk(h, r), rstd + r.r0, blk(x, r), ps.value(fn[r.e]), c.rms_norm_eps);
   return h;
 }
 
 }  // namespace
 
 std::string MotDecoder::param_name(int layer, const std::string& module, const std::string& leaf, Expert e) {
-  return std::string(kPrefix) + "layers." + std::to_string(layer) + "." + module + (e == kGen ? "_moe_gen" : "") +
-         "." + leaf;
+  return std::string(kPrefix) + "layers." + std::to_string(layer) + "." + module + (e == kGen ? "_moe_gen" : "") + "." +
+         leaf;
 }
 
 void MotDecoder::declare(ParamStore& ps, const LlmConfig& c) {
   cfg_ = c;
-  const int64_t H = c.hidden_size, hd = c.head_dim(), QD = c.num_attention_heads * hd,
-                KD = c.num_key_value_heads * hd, I = c.intermediate_size;
+  const int64_t H = c.hidden_size, hd = c.head_dim(), QD = c.num_attention_heads * hd, KD = c.num_key_value_heads * hd,
+                I = c.intermediate_size;
   layers.resize(static_cast<size_t>(c.num_hidden_layers));
   for (int l = 0; l < c.num_hidden_layers; ++l) {
     auto& P = layers[static_cast<size_t>(l)];
@@ -242,9 +238,12 @@ Mat MotDecoder::forward(const ParamStore& ps, const Mat& x, int n_und, const std
   const Eigen::Index T = x.rows();
   const int H = c.hidden_size, hd = c.head_dim(), NH = c.num_attention_heads, NKV = c.num_key_value_heads;
   const int QD = NH * hd, KD = NKV * hd, I = c.intermediate_size;
-  if (x.cols() != H) throw std::invalid_argument("decoder: input has " + std::to_string(x.cols()) + " columns, hidden is " + std::to_string(H));
+  if (x.cols() != H)
+    throw std::invalid_argument("decoder: input has " + std::to_string(x.cols()) + " columns, hidden is " +
+                                std::to_string(H));
   if (static_cast<Eigen::Index>(positions.size()) != T)
-    throw std::invalid_argument("decoder: " + std::to_string(positions.size()) + " positions for " + std::to_string(T) + " tokens");
+    throw std::invalid_argument("decoder: " + std::to_string(positions.size()) + " positions for " + std::to_string(T) +
+                                " tokens");
   if (n_und < 0 || n_und > T) throw std::invalid_argument("decoder: n_und out of range");
   if (!act.arena.planned()) plan_activations(act, static_cast<int>(T));
   auto& A = act.arena;

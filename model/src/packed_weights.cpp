@@ -8,15 +8,23 @@ namespace insightmap::model::detail {
 void PackedWeights::refresh(const ParamStore& ps, const std::vector<ParamId>& ids) {
   const std::lock_guard<std::mutex> lock(mu_);
   if (ps.version() == version_ && packed_.size() == ids.size()) return;
-  std::vector<kernels::PackedB> out(ids.size());
+  if (packed_.size() != ids.size()) {  // first use: allocate (and pack) every weight
+    std::vector<kernels::PackedB> out(ids.size());
 #pragma omp parallel for schedule(dynamic) if (ids.size() > 1 && !omp_in_parallel())
-  for (size_t i = 0; i < ids.size(); ++i) {
-    const ConstMatMap W = ps.mat(ids[i]);
-    // B = W^T: element (p, j) = W(j, p)
-    out[i] = kernels::PackedB(W.cols(), W.rows(), W.data(), 1, W.cols());
+    for (size_t i = 0; i < ids.size(); ++i) {
+      const ConstMatMap W = ps.mat(ids[i]);
+      // B = W^T: element (p, j) = W(j, p)
+      out[i] = kernels::PackedB(W.cols(), W.rows(), W.data(), 1, W.cols());
+    }
+    packed_.clear();
+    for (size_t i = 0; i < ids.size(); ++i) packed_.emplace(ids[i], std::move(out[i]));
+  } else {  // the same weights with new values: pack into the storage held
+#pragma omp parallel for schedule(dynamic) if (ids.size() > 1 && !omp_in_parallel())
+    for (size_t i = 0; i < ids.size(); ++i) {
+      const ConstMatMap W = ps.mat(ids[i]);
+      packed_.at(ids[i]).repack(W.data(), 1, W.cols());
+    }
   }
-  packed_.clear();
-  for (size_t i = 0; i < ids.size(); ++i) packed_.emplace(ids[i], std::move(out[i]));
   version_ = ps.version();
   ++packs_;
 }

@@ -121,6 +121,10 @@ PackedB::PackedB(int64_t K, int64_t N, const float* b, int64_t rsb, int64_t csb)
   pack_b_avx512(K, N, b, rsb, csb, data_.get());
 }
 
+void PackedB::repack(const float* b, int64_t rsb, int64_t csb) {
+  if (data_) pack_b_avx512(K_, N_, b, rsb, csb, data_.get());
+}
+
 void sgemm(const GemmArgs& g, const PackedB& packed) {
   check(g);
   if (packed.rows() != g.K || packed.cols() != g.N)

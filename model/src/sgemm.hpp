@@ -32,6 +32,8 @@ class PackedB {
  public:
   PackedB() = default;
   PackedB(int64_t K, int64_t N, const float* b, int64_t rsb, int64_t csb);
+  // Packs a B of the same shape into the storage already held (no allocation).
+  void repack(const float* b, int64_t rsb, int64_t csb);
   bool empty() const { return !data_; }
   int64_t rows() const { return K_; }
   int64_t cols() const { return N_; }

@@ -20,27 +20,6 @@ static_assert(kMc * kKc <= kPackA && kKc * kNc <= kPackB, "scratch sizes in sgem
 
 inline int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
 
-// pa: slivers of kMr rows, sliver s at pa + s * kc, element (i, p) of a sliver at [p * kMr + i].
-void pack_a(int64_t mc, int64_t kc, const float* a, int64_t rsa, int64_t csa, float* pa) {
-  for (int64_t s = 0; s < mc; s += kMr) {
-    const int64_t mr = min64(kMr, mc - s);
-    float* dst = pa + s * kc;
-    if (csa == 1) {
-      for (int64_t i = 0; i < mr; ++i) {
-        const float* src = a + (s + i) * rsa;
-        for (int64_t p = 0; p < kc; ++p) dst[p * kMr + i] = src[p];
-      }
-    } else {
-      for (int64_t p = 0; p < kc; ++p) {
-        const float* src = a + s * rsa + p * csa;
-        for (int64_t i = 0; i < mr; ++i) dst[p * kMr + i] = src[i * rsa];
-      }
-    }
-    for (int64_t i = mr; i < kMr; ++i)
-      for (int64_t p = 0; p < kc; ++p) dst[p * kMr + i] = 0.f;
-  }
-}
-
 inline __mmask16 lanes(int64_t n) { return n >= 16 ? static_cast<__mmask16>(0xFFFF) : n <= 0 ? 0 : static_cast<__mmask16>((1u << n) - 1u); }
 
 // In-register transpose of a 16 x 16 block: r[i] lane j becomes r[j] lane i.
@@ -73,6 +52,34 @@ inline void transpose16(__m512 r[16]) {
     r[i + 8] = _mm512_shuffle_f32x4(t[i], t[i + 8], 0xDD);
     r[i + 4] = _mm512_shuffle_f32x4(t[i + 4], t[i + 12], 0x88);
     r[i + 12] = _mm512_shuffle_f32x4(t[i + 4], t[i + 12], 0xDD);
+  }
+}
+
+// pa: slivers of kMr rows, sliver s at pa + s * kc, element (i, p) of a sliver at [p * kMr + i];
+// rows past the edge are zero.
+void pack_a(int64_t mc, int64_t kc, const float* a, int64_t rsa, int64_t csa, float* pa) {
+  const __mmask16 sliver = lanes(kMr);
+  for (int64_t s = 0; s < mc; s += kMr) {
+    const int64_t mr = min64(kMr, mc - s);
+    float* dst = pa + s * kc;
+    if (csa == 1) {  // rows contiguous along p: 16 x 16 blocks transposed in registers
+      for (int64_t p = 0; p < kc; p += 16) {
+        const __mmask16 mp = lanes(kc - p);
+        __m512 r[16];
+#pragma GCC unroll 16
+        for (int i = 0; i < 16; ++i)
+          r[i] = i < mr ? _mm512_maskz_loadu_ps(mp, a + (s + i) * rsa + p) : _mm512_setzero_ps();
+        transpose16(r);
+        const int64_t n = min64(16, kc - p);
+        for (int64_t q = 0; q < n; ++q) _mm512_mask_storeu_ps(dst + (p + q) * kMr, sliver, r[q]);
+      }
+    } else if (rsa == 1) {  // columns contiguous (A is a transpose): one masked copy per column
+      const __mmask16 m = lanes(mr);
+      for (int64_t p = 0; p < kc; ++p) _mm512_mask_storeu_ps(dst + p * kMr, sliver, _mm512_maskz_loadu_ps(m, a + s + p * csa));
+    } else {
+      for (int64_t p = 0; p < kc; ++p)
+        for (int64_t i = 0; i < kMr; ++i) dst[p * kMr + i] = i < mr ? a[(s + i) * rsa + p * csa] : 0.f;
+    }
   }
 }
 
