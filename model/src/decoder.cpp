@@ -1,6 +1,7 @@
 #include "insightmap/model/decoder.hpp"
 
 #include "packed_weights.hpp"
+#include "vision_gemm.hpp"
 
 #include <omp.h>
 
@@ -50,6 +51,106 @@ auto blk(M& m, const Rows& r) {
 }
 
 const float* bias(const ParamStore& ps, ParamId id) { return ps.value(id); }
+
+// Runs f(t, rows) for every row run of task list t, one task list per thread (static schedule).
+// t indexes per-task scratch: each task list runs on one thread.
+template <class F>
+void for_row_tasks(const std::vector<std::vector<Rows>>& tasks, F&& f) {
+#pragma omp parallel for schedule(static, 1) num_threads(static_cast<int>(tasks.size())) if (tasks.size() > 1)
+  for (size_t t = 0; t < tasks.size(); ++t)
+    for (const Rows& r : tasks[t]) f(static_cast<int>(t), r);
+}
+
+// Per-task partial gradients of the RMSNorm weights a row phase touches, added to the store in task
+// order afterwards (the same floats for a given thread count). Frozen weights are not added.
+class NormGrads {
+ public:
+  NormGrads(ParamStore& ps, int tasks) : ps_(ps), tasks_(tasks) {}
+  void reset(std::initializer_list<ParamId> ids) {
+    ids_.clear();
+    size_t total = 0;
+    for (ParamId id : ids) {
+      ids_.push_back({id, total});
+      total += ps_.info(id).size;
+    }
+    stride_ = total;
+    buf_.assign(stride_ * static_cast<size_t>(tasks_), 0.f);
+  }
+  float* at(int t, ParamId id) {
+    for (const auto& [i, off] : ids_)
+      if (i == id) return buf_.data() + static_cast<size_t>(t) * stride_ + off;
+    throw std::logic_error("decoder backward: norm weight not registered");
+  }
+  void reduce(ParamStore& ps) {
+    for (const auto& [id, off] : ids_) {
+      if (!ps.info(id).trainable) continue;
+      const Eigen::Index n = static_cast<Eigen::Index>(ps.info(id).size);
+      Eigen::Map<Eigen::ArrayXf> g(ps.grad(id), n);
+      for (int t = 0; t < tasks_; ++t) g += Eigen::Map<const Eigen::ArrayXf>(buf_.data() + t * stride_ + off, n);
+    }
+  }
+
+ private:
+  ParamStore& ps_;
+  int tasks_;
+  std::vector<std::pair<ParamId, size_t>> ids_;
+  size_t stride_ = 0;
+  std::vector<float> buf_;
+};
+
+// dW += dy^T x and db += column sums of dy for a batch of linear layers, in one parallel region:
+// thread t of n computes the same share of output features of every product. Frozen weights
+// (and biases) are skipped.
+class WeightGrads {
+ public:
+  explicit WeightGrads(ParamStore& ps) : ps_(ps) {}
+  // Rows r of dy (T x out) and x (T x in), both full-width row-major; bias < 0: none.
+  template <class DY, class X>
+  void add(ParamId w, ParamId bias, const DY& dy, const X& x, const Rows& r) {
+    const bool tw = ps_.info(w).trainable, tb = bias >= 0 && ps_.info(bias).trainable;
+    if ((!tw && !tb) || r.n == 0) return;
+    jobs_.push_back({tw ? ps_.grad(w) : nullptr, tb ? ps_.grad(bias) : nullptr, dy.cols(), x.cols(), &dy(r.r0, 0),
+                     &x(r.r0, 0), r.n});
+    work_ += static_cast<double>(dy.cols()) * static_cast<double>(x.cols()) * static_cast<double>(r.n);
+  }
+  void run() {
+    const int nt = std::max(1, std::min<int>(omp_get_max_threads(),
+                                             static_cast<int>(work_ / vision::detail::kMinGemmWorkPerThread)));
+#pragma omp parallel num_threads(nt) if (nt > 1)
+    {
+      const int t = omp_get_thread_num(), n = omp_get_num_threads();
+      for (const Job& j : jobs_) {
+        ConstMatMap dy(j.dy, j.n, j.out), x(j.x, j.n, j.in);
+        MatMap dW(j.dW, j.out, j.in);
+        // Each thread packs its share of the larger operand and all of the smaller one.
+        if (j.dW && j.in > j.out) {  // by input features, in whole 32-column panels
+          const Eigen::Index units = (j.in + 31) / 32;
+          const Eigen::Index c0 = std::min(j.in, units * t / n * 32), c1 = std::min(j.in, units * (t + 1) / n * 32);
+          if (c1 > c0)
+            vision::detail::serial_gemm(dW.middleCols(c0, c1 - c0), dy.transpose(), x.middleCols(c0, c1 - c0), true);
+        }
+        const Eigen::Index s0 = j.out * t / n, s1 = j.out * (t + 1) / n;
+        if (s1 <= s0) continue;
+        if (j.dW && j.in <= j.out)
+          vision::detail::serial_gemm(dW.middleRows(s0, s1 - s0), dy.middleCols(s0, s1 - s0).transpose(), x, true);
+        if (j.db) Eigen::Map<RowVec>(j.db + s0, s1 - s0) += dy.middleCols(s0, s1 - s0).colwise().sum();
+      }
+    }
+    jobs_.clear();
+    work_ = 0;
+  }
+
+ private:
+  struct Job {
+    float *dW, *db;
+    Eigen::Index out, in;
+    const float *dy, *x;
+    Eigen::Index n;
+  };
+  ParamStore& ps_;
+  std::vector<Job> jobs_;
+  double work_ = 0;
+};
 
 // Per-token part of a layer before attention, for rows `rs` of x: a = RMSNorm(x), q/k/v projections,
 // q/k RMSNorm per head, RoPE. qp/kp keep the pre-norm projections and qr/kr the norm's rstd when
@@ -283,89 +384,97 @@ Mat MotDecoder::backward(ParamStore& ps, const Mat& dh, DecoderActivations& act)
   auto& A = act.arena;
   A.bind(static_cast<int>(T));
   const auto rs = expert_rows(T, act.n_und);
+  const auto tasks = row_tasks(rs, omp_get_max_threads());
   const ops::AttnShape shape{NH, NKV, hd};
-  auto tr = [&](ParamId id) { return ps.info(id).trainable; };
-  // Weight gradients go into the store when the parameter is trainable, otherwise into a sink.
-  Mat sink;
-  auto gmat = [&](ParamId id) -> MatMap {
-    if (tr(id)) return ps.grad_mat(id);
-    const auto& inf = ps.info(id);
-    const Eigen::Index r = inf.shape.size() == 1 ? 1 : inf.shape[0];
-    sink.setZero(r, static_cast<Eigen::Index>(inf.size) / r);
-    return MatMap(sink.data(), sink.rows(), sink.cols());
-  };
-  std::vector<float> sinkv;
-  auto gvec = [&](ParamId id) -> float* {
-    if (tr(id)) return ps.grad(id);
-    sinkv.assign(ps.info(id).size, 0.f);
-    return sinkv.data();
-  };
+  NormGrads norms(ps, static_cast<int>(tasks.size()));
+  WeightGrads wg(ps);
 
   MatMap dx = A.mat(act.d_x, T, H);
-  dx.setZero();
-  // final norm
-  {
-    MatMap xo = A.mat(act.x_out, T, H);
-    const float* rstd = A.data(act.rstd_f);
-    for (const Rows& r : rs)
-      ops::rmsnorm_backward(blk(dx, r), gvec(final_norm[r.e]), blk(dh, r), blk(xo, r), ps.value(final_norm[r.e]),
-                            rstd + r.r0);
-  }
   MatMap da = A.mat(act.d_a, T, H), dq = A.mat(act.d_q, T, QD), dk = A.mat(act.d_k, T, KD), dv = A.mat(act.d_v, T, KD),
          dqp = A.mat(act.d_qp, T, QD), dkp = A.mat(act.d_kp, T, KD), d_o = A.mat(act.d_o, T, QD),
          db = A.mat(act.d_b, T, H), dg = A.mat(act.d_g, T, I), du = A.mat(act.d_u, T, I), dm = A.mat(act.d_m, T, I);
+  // The RMSNorm backward that ends each layer (its input norm; the final norm before the first
+  // layer) is done by the next row phase, on the rows it owns: dx += RMSNorm'(dy).
+  struct Pending {
+    const float *dy, *x, *rstd;
+    const ParamId* w;
+  };
+  Pending pend{dh.data(), A.data(act.x_out), A.data(act.rstd_f), final_norm};
+  auto apply_pending = [&](int t, const Rows& r) {
+    const ConstMatMap dy(pend.dy + r.r0 * H, r.n, H), x(pend.x + r.r0 * H, r.n, H);
+    ops::rmsnorm_backward(blk(dx, r), norms.at(t, pend.w[r.e]), dy, x, ps.value(pend.w[r.e]), pend.rstd + r.r0);
+  };
+  bool first = true;
   for (int l = c.num_hidden_layers - 1; l >= 0; --l) {
     const auto& S = act.layer[static_cast<size_t>(l)];
     const auto& P = layers[static_cast<size_t>(l)];
-    MatMap xin = A.mat(S.x_in, T, H), a = A.mat(S.a, T, H), qp = A.mat(S.qp, T, QD), kp = A.mat(S.kp, T, KD),
-           q = A.mat(S.q, T, QD), k = A.mat(S.k, T, KD), v = A.mat(S.v, T, KD), o = A.mat(S.o, T, QD),
-           x_mid = A.mat(S.x_mid, T, H), b = A.mat(S.b, T, H), g = A.mat(S.g, T, I), u = A.mat(S.u, T, I),
-           m = A.mat(S.m, T, I);
-    // dx holds d out. MLP branch: out = x_mid + down(swiglu(gate(b), up(b))).
-    dm.setZero();
-    db.setZero();
-    for (const Rows& r : rs) {
+    MatMap a = A.mat(S.a, T, H), qp = A.mat(S.qp, T, QD), kp = A.mat(S.kp, T, KD), q = A.mat(S.q, T, QD),
+           k = A.mat(S.k, T, KD), v = A.mat(S.v, T, KD), o = A.mat(S.o, T, QD), x_mid = A.mat(S.x_mid, T, H),
+           b = A.mat(S.b, T, H), g = A.mat(S.g, T, I), u = A.mat(S.u, T, I), m = A.mat(S.m, T, I);
+    // Rows: dx becomes d out; MLP branch out = x_mid + down(swiglu(gate(b), up(b))) back to db.
+    norms.reset({pend.w[kUnd], pend.w[kGen]});
+    for_row_tasks(tasks, [&](int t, const Rows& r) {
       const int e = r.e;
-      ops::linear_backward_weights(gmat(P.down[e]), nullptr, blk(dx, r), blk(m, r));
-      ops::linear_backward_input(blk(dm, r), blk(dx, r), ps.mat(P.down[e]));
+      if (first) blk(dx, r).setZero();
+      apply_pending(t, r);
+      vision::detail::serial_gemm(blk(dm, r), blk(dx, r), ps.mat(P.down[e]), false);
       ops::swiglu_backward(blk(dg, r), blk(du, r), blk(dm, r), blk(g, r), blk(u, r));
-      ops::linear_backward_weights(gmat(P.gate[e]), nullptr, blk(dg, r), blk(b, r));
-      ops::linear_backward_weights(gmat(P.up[e]), nullptr, blk(du, r), blk(b, r));
-      ops::linear_backward_input(blk(db, r), blk(dg, r), ps.mat(P.gate[e]));
-      ops::linear_backward_input(blk(db, r), blk(du, r), ps.mat(P.up[e]));
-      // dx (= d x_mid via the skip) += RMSNorm backward of b
-      ops::rmsnorm_backward(blk(dx, r), gvec(P.post_norm[e]), blk(db, r), blk(x_mid, r), ps.value(P.post_norm[e]),
-                            A.data(S.rstd2) + r.r0);
-    }
-    // Attention branch: x_mid = x_in + o Wo^T.
-    d_o.setZero();
+      vision::detail::serial_gemm(blk(db, r), blk(dg, r), ps.mat(P.gate[e]), false);
+      vision::detail::serial_gemm(blk(db, r), blk(du, r), ps.mat(P.up[e]), true);
+    });
+    first = false;
+    norms.reduce(ps);
     for (const Rows& r : rs) {
-      ops::linear_backward_weights(gmat(P.o_w[r.e]), nullptr, blk(dx, r), blk(o, r));
-      ops::linear_backward_input(blk(d_o, r), blk(dx, r), ps.mat(P.o_w[r.e]));
+      wg.add(P.down[r.e], -1, dx, m, r);
+      wg.add(P.gate[r.e], -1, dg, b, r);
+      wg.add(P.up[r.e], -1, du, b, r);
     }
-    ops::attention_backward(dq, dk, dv, d_o, A.data(S.P), q, k, v, shape);
-    ops::rope_backward(dq, act.rope, NH, hd);
-    ops::rope_backward(dk, act.rope, NKV, hd);
-    dqp.setZero();
-    dkp.setZero();
-    da.setZero();
-    for (const Rows& r : rs) {
+    wg.run();
+    // Rows: dx becomes d x_mid (the post-attention norm), then d o = dx Wo.
+    norms.reset({P.post_norm[kUnd], P.post_norm[kGen]});
+    for_row_tasks(tasks, [&](int t, const Rows& r) {
       const int e = r.e;
+      ops::rmsnorm_backward(blk(dx, r), norms.at(t, P.post_norm[e]), blk(db, r), blk(x_mid, r),
+                            ps.value(P.post_norm[e]), A.data(S.rstd2) + r.r0);
+      vision::detail::serial_gemm(blk(d_o, r), blk(dx, r), ps.mat(P.o_w[e]), false);
+    });
+    norms.reduce(ps);
+    ops::attention_backward(dq, dk, dv, d_o, A.data(S.P), q, k, v, shape);
+    // Rows: RoPE and the per-head q/k norms back to the projections, then da.
+    norms.reset({P.q_norm[kUnd], P.q_norm[kGen], P.k_norm[kUnd], P.k_norm[kGen]});
+    for_row_tasks(tasks, [&](int t, const Rows& r) {
+      const int e = r.e;
+      ops::rope_backward(blk(dq, r), act.rope, NH, hd, r.r0);
+      ops::rope_backward(blk(dk, r), act.rope, NKV, hd, r.r0);
+      blk(dqp, r).setZero();
+      blk(dkp, r).setZero();
       Eigen::Map<Mat> dqpv(&dqp(r.r0, 0), r.n * NH, hd), dkpv(&dkp(r.r0, 0), r.n * NKV, hd);
       Eigen::Map<const Mat> dqv(&dq(r.r0, 0), r.n * NH, hd), dkv(&dk(r.r0, 0), r.n * NKV, hd);
       Eigen::Map<const Mat> qpv(&qp(r.r0, 0), r.n * NH, hd), kpv(&kp(r.r0, 0), r.n * NKV, hd);
-      ops::rmsnorm_backward(dqpv, gvec(P.q_norm[e]), dqv, qpv, ps.value(P.q_norm[e]), A.data(S.qr) + r.r0 * NH);
-      ops::rmsnorm_backward(dkpv, gvec(P.k_norm[e]), dkv, kpv, ps.value(P.k_norm[e]), A.data(S.kr) + r.r0 * NKV);
-      ops::linear_backward_weights(gmat(P.q_w[e]), gvec(P.q_b[e]), blk(dqp, r), blk(a, r));
-      ops::linear_backward_weights(gmat(P.k_w[e]), gvec(P.k_b[e]), blk(dkp, r), blk(a, r));
-      ops::linear_backward_weights(gmat(P.v_w[e]), gvec(P.v_b[e]), blk(dv, r), blk(a, r));
-      ops::linear_backward_input(blk(da, r), blk(dqp, r), ps.mat(P.q_w[e]));
-      ops::linear_backward_input(blk(da, r), blk(dkp, r), ps.mat(P.k_w[e]));
-      ops::linear_backward_input(blk(da, r), blk(dv, r), ps.mat(P.v_w[e]));
-      ops::rmsnorm_backward(blk(dx, r), gvec(P.in_norm[e]), blk(da, r), blk(xin, r), ps.value(P.in_norm[e]),
-                            A.data(S.rstd1) + r.r0);
+      ops::rmsnorm_backward(dqpv, norms.at(t, P.q_norm[e]), dqv, qpv, ps.value(P.q_norm[e]), A.data(S.qr) + r.r0 * NH);
+      ops::rmsnorm_backward(dkpv, norms.at(t, P.k_norm[e]), dkv, kpv, ps.value(P.k_norm[e]),
+                            A.data(S.kr) + r.r0 * NKV);
+      vision::detail::serial_gemm(blk(da, r), blk(dqp, r), ps.mat(P.q_w[e]), false);
+      vision::detail::serial_gemm(blk(da, r), blk(dkp, r), ps.mat(P.k_w[e]), true);
+      vision::detail::serial_gemm(blk(da, r), blk(dv, r), ps.mat(P.v_w[e]), true);
+    });
+    norms.reduce(ps);
+    // Weights of the attention half (dx is d x_mid until the next row phase).
+    for (const Rows& r : rs) {
+      wg.add(P.o_w[r.e], -1, dx, o, r);
+      wg.add(P.q_w[r.e], P.q_b[r.e], dqp, a, r);
+      wg.add(P.k_w[r.e], P.k_b[r.e], dkp, a, r);
+      wg.add(P.v_w[r.e], P.v_b[r.e], dv, a, r);
     }
+    wg.run();
+    pend = Pending{A.data(act.d_a), A.data(S.x_in), A.data(S.rstd1), P.in_norm};
   }
+  norms.reset({pend.w[kUnd], pend.w[kGen]});
+  for_row_tasks(tasks, [&](int t, const Rows& r) {
+    if (first) blk(dx, r).setZero();
+    apply_pending(t, r);
+  });
+  norms.reduce(ps);
   return Mat(dx);
 }
 

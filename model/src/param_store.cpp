@@ -156,7 +156,18 @@ ConstVecMap ParamStore::vec(ParamId id) const {
 }
 VecMap ParamStore::grad_vec(ParamId id) { return VecMap(grad(id), static_cast<Eigen::Index>(info(id).size)); }
 
-void ParamStore::zero_grad() { std::fill(grads_.begin(), grads_.end(), 0.f); }
+void ParamStore::zero_grad() {
+  // Tens of MB for a real model: spread over the OpenMP threads in page-sized multiples.
+  constexpr size_t kChunk = size_t{1} << 16;
+  const long chunks = static_cast<long>((grads_.size() + kChunk - 1) / kChunk);
+  float* g = grads_.data();
+  const size_t n = grads_.size();
+#pragma omp parallel for schedule(static) if (chunks > 8)
+  for (long c = 0; c < chunks; ++c) {
+    const size_t b = static_cast<size_t>(c) * kChunk;
+    std::fill(g + b, g + std::min(n, b + kChunk), 0.f);
+  }
+}
 
 int ParamStore::load(const SafetensorsFile& file, bool strict, const std::string& prefix) {
   if (!finalized_) throw std::logic_error("ParamStore: load() before finalize()");
