@@ -57,6 +57,13 @@ TEST(Dagger, UntrainedPolicyIsRelabelledByTheExpert) {
     const tasks::Context c = t.context_of(ex);
     EXPECT_TRUE(c.has_targets());
   }
+  // record "all": every visited state is recorded, erring or not; the same rollout otherwise.
+  TrainConfig all = cfg;
+  all.dagger.record = "all";
+  const DaggerReport ra = run_dagger(all, t.model(), t.vae(), t.tokenizer(), task, (dir / "dagger-all").string(), log);
+  EXPECT_EQ(ra.steps, r.steps);
+  EXPECT_EQ(ra.errors, r.errors);
+  EXPECT_EQ(data::Dataset((dir / "dagger-all").string()).size(), static_cast<std::size_t>(ra.steps));
   fs::remove_all(dir);
 }
 

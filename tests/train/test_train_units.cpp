@@ -60,6 +60,12 @@ TEST(TrainConfig, RejectsUnknownKeysAndBadValuesNamingThem) {
   j = minimal();
   j["task"] = {{"map_variant", "dotted"}};
   EXPECT_NE(error_of(j).find("dotted"), std::string::npos) << error_of(j);
+  j = minimal();
+  j["dagger"] = {{"record", "some"}};
+  EXPECT_NE(error_of(j).find("dagger.record = some"), std::string::npos) << error_of(j);
+  j = minimal();
+  j["dagger"] = {{"share", 1.5}};
+  EXPECT_NE(error_of(j).find("dagger.share = 1.5"), std::string::npos) << error_of(j);
 }
 
 TEST(TrainConfig, AblationSwitches) {
@@ -164,6 +170,41 @@ TEST(Mixture, DeterministicWeightedAndResumable) {
   d.set_state(c.state());
   for (int i = 0; i < 200; ++i, c.advance(), d.advance()) ASSERT_EQ(c.peek(), d.peek());
   EXPECT_THROW(MixtureStream(pools, {{"ground", 1.0}}, 1), std::invalid_argument);
+}
+
+// The DAgger states either join the navigation pool (the shipped recipe: 300 states beside 100
+// expert examples are 3/4 of the navigation draws) or take a fixed share of the navigation weight.
+TEST(Mixture, DaggerStatesPooledOrGivenTheirShare) {
+  std::map<std::string, std::vector<ItemRef>> base;
+  for (std::size_t i = 0; i < 100; ++i) base["nav"].push_back({0, i});
+  for (std::size_t i = 100; i < 150; ++i) base["qa"].push_back({0, i});
+  const std::map<std::string, double> w0 = {{"nav", 0.8}, {"qa", 0.2}};
+  auto dagger_fraction = [](const MixtureStream& s0) {
+    MixtureStream s = s0;
+    int dagger = 0, nav = 0;
+    for (int i = 0; i < 8000; ++i, s.advance()) {
+      std::string t;
+      const ItemRef r = s.peek(&t);
+      if (t == "qa") continue;
+      ++nav;
+      dagger += r.source == 1;
+    }
+    return static_cast<double>(dagger) / nav;
+  };
+  auto pools = base;
+  auto w = w0;
+  add_dagger_pool(pools, w, 300, -1.0);
+  EXPECT_EQ(pools["nav"].size(), 400u);
+  EXPECT_DOUBLE_EQ(w["nav"], 0.8);
+  EXPECT_NEAR(dagger_fraction(MixtureStream(pools, w, 3)), 0.75, 0.03);
+  pools = base;
+  w = w0;
+  add_dagger_pool(pools, w, 300, 0.2);
+  EXPECT_EQ(pools["nav"].size(), 100u);
+  EXPECT_EQ(pools["dagger"].size(), 300u);
+  EXPECT_DOUBLE_EQ(w["nav"] + w["dagger"], 0.8);
+  EXPECT_NEAR(dagger_fraction(MixtureStream(pools, w, 3)), 0.2, 0.03);
+  EXPECT_THROW(add_dagger_pool(pools, w, 3, 1.2), std::invalid_argument);
 }
 
 TEST(Progress, LossCurveIsDrawnAndLogTruncatesOnResume) {

@@ -164,6 +164,9 @@ void TrainConfig::validate() const {
   if (dagger.episodes < 0) fail("dagger.episodes", std::to_string(dagger.episodes), "must be >= 0");
   if (dagger.max_steps < 1) fail("dagger.max_steps", std::to_string(dagger.max_steps), "must be >= 1");
   if (dagger.beta < 0 || dagger.beta > 1) fail("dagger.beta", std::to_string(dagger.beta), "must be in [0, 1]");
+  if (dagger.record != "errors" && dagger.record != "all")
+    fail("dagger.record", dagger.record, "must be \"errors\" or \"all\"");
+  if (dagger.share > 1) fail("dagger.share", std::to_string(dagger.share), "must be <= 1 (< 0: pooled with the corpus)");
   if (dagger.scene_last < dagger.scene_first)
     fail("dagger.scene_last", std::to_string(dagger.scene_last), "must be >= dagger.scene_first");
   mixture_weights(ablation.mixture);
@@ -265,6 +268,8 @@ TrainConfig TrainConfig::from_json(const json& j, const std::string& base_dir) {
     d.get("scene_first", c.dagger.scene_first);
     d.get("scene_last", c.dagger.scene_last);
     d.get("seed", c.dagger.seed);
+    d.get("record", c.dagger.record);
+    d.get("share", c.dagger.share);
     d.finish();
   }
   if (s.has("ablation")) {
@@ -344,7 +349,9 @@ json TrainConfig::to_json() const {
         {"beta", dagger.beta},
         {"scene_first", dagger.scene_first},
         {"scene_last", dagger.scene_last},
-        {"seed", dagger.seed}}},
+        {"seed", dagger.seed},
+        {"record", dagger.record},
+        {"share", dagger.share}}},
       {"ablation",
        {{"gen_branch", ablation.gen_frozen ? "frozen" : "trainable"},
         {"mixture", ablation.mixture},

@@ -148,9 +148,10 @@ DaggerReport run_dagger(const TrainConfig& cfg, const model::Bagel& policy, cons
       spatial::AgentState after;
       const tasks::MacroAction want = expert_macro(probe, expert, now, task.macro.max_steps, &after);
       ++rep.steps;
-      if (!parsed.ok || !(parsed.action == want)) {
-        // Relabel with the expert from where the policy went wrong.
-        ++rep.errors;
+      const bool erred = !parsed.ok || !(parsed.action == want);
+      if (erred) ++rep.errors;
+      if (erred || cfg.dagger.record == "all") {
+        // Relabel with the expert from where the policy went wrong (or from every state visited).
         data::Example rec = ex;
         rec.action = want;
         std::vector<Eigen::Vector2f> traj_after = traj;

@@ -46,6 +46,17 @@ MixtureStream::MixtureStream(std::map<std::string, std::vector<ItemRef>> pools, 
   for (auto& c : cumulative_) c /= total;
 }
 
+void add_dagger_pool(std::map<std::string, std::vector<ItemRef>>& pools, std::map<std::string, double>& weights,
+                     std::size_t states, double share) {
+  if (share > 1) throw std::invalid_argument("dagger share " + std::to_string(share) + " is above 1");
+  auto& pool = pools[share < 0 ? "nav" : "dagger"];
+  for (std::size_t i = 0; i < states; ++i) pool.push_back({1, i});
+  if (share < 0) return;
+  const double nav = weights.count("nav") ? weights.at("nav") : 0.0;
+  weights["dagger"] = nav * share;
+  weights["nav"] = nav * (1 - share);
+}
+
 std::string MixtureStream::task_at(std::uint64_t position) const {
   std::mt19937_64 rng(mix_seed(seed_, position));
   // 53 random bits -> [0, 1): the same on every platform (no std::uniform_real_distribution).

@@ -361,7 +361,7 @@ void Trainer::run_train_stage(const std::string& stage, int steps) {
   }
   std::map<std::string, double> weights = stage == "nav" ? mixture_weights("C0") : cfg_.ablation.weights;
   if (stage == "joint" && dagger_ && mixture_uses_dagger(cfg_.ablation.mixture))
-    for (std::size_t i = 0; i < dagger_->size(); ++i) pools["nav"].push_back({1, i});
+    add_dagger_pool(pools, weights, dagger_->size(), cfg_.dagger.share);
   MixtureStream stream(pools, weights, mix_seed(cfg_.seed, static_cast<std::uint64_t>(sid)));
   model::AdamWConfig ac;
   ac.lr = cfg_.optim.lr;

@@ -77,6 +77,13 @@ struct DaggerConfig {
   float beta = 0.0f;            // probability that the expert's action is executed instead
   std::uint64_t scene_first = 0, scene_last = 0;  // training scenes rolled out in
   std::uint64_t seed = 7;
+  // Which rollout states are recorded, relabelled with the expert: "errors" (where the policy's
+  // action differs from the expert's: the shipped recipe) or "all" (every visited state).
+  std::string record = "errors";
+  // Share of the joint stage's navigation draws taken from the DAgger states, the rest from the
+  // corpus' expert episodes. < 0 (default, the shipped recipe): the states join the navigation
+  // pool, each as likely as a corpus example, so with many states they outnumber the expert's own.
+  double share = -1.0;
 };
 
 struct AblationConfig {

@@ -50,6 +50,12 @@ class MixtureStream {
   mutable std::map<std::string, std::pair<std::uint64_t, std::vector<std::size_t>>> perms_;
 };
 
+// Adds `states` DAgger items (source 1) to the navigation draws. share < 0: into pools["nav"],
+// each as likely as a corpus example; share in [0, 1]: as their own pool "dagger" that takes that
+// share of the navigation weight (weights["nav"] is scaled by 1 - share).
+void add_dagger_pool(std::map<std::string, std::vector<ItemRef>>& pools, std::map<std::string, double>& weights,
+                     std::size_t states, double share);
+
 // 64-bit mix of two values (splitmix64 finaliser): the seeds of every derived RNG.
 std::uint64_t mix_seed(std::uint64_t a, std::uint64_t b);
 
