@@ -99,8 +99,8 @@ class NormGrads {
 };
 
 // dW += dy^T x and db += column sums of dy for a batch of linear layers, in one parallel region:
-// thread t of n computes the same share of output features of every product. Frozen weights
-// (and biases) are skipped.
+// thread t of n computes the same share of every product (of its output or of its input features,
+// whichever is larger). Frozen weights (and biases) are skipped.
 class WeightGrads {
  public:
   explicit WeightGrads(ParamStore& ps) : ps_(ps) {}

@@ -21,9 +21,8 @@ void linear_forward(MatRef y, const CMatRef& x, const CMatRef& W, const float* b
   if (b) y.rowwise() += Eigen::Map<const RowVec>(b, W.rows());
 }
 
-// The decoder's backward calls these outside any parallel region (its forward runs them inside
-// per-row-block tasks, where detail::gemm stays serial): each product is split over the model's
-// threads by output slices, each slice a serial product over the full inner dimension.
+// Outside a parallel region each product is split over the model's threads by output slices, each
+// slice a serial product over the full inner dimension (detail::gemm); inside one it stays serial.
 void linear_backward_weights(MatRef dW, float* db, const CMatRef& dy, const CMatRef& x) {
   if (dy.rows() == 0) return;
   vision::detail::gemm(dW, dy.transpose(), x, /*accumulate=*/true);
