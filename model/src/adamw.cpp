@@ -1,5 +1,8 @@
 #include "insightmap/model/adamw.hpp"
 
+#include "sgemm.hpp"
+#include "vecmath_kernel.hpp"
+
 #include <Eigen/Core>
 
 #include <algorithm>
@@ -64,6 +67,10 @@ void AdamW::step(ParamStore& ps) {
     Eigen::Map<Eigen::ArrayXf> p(values + off, ch.n), m(m_.data() + off, ch.n), v(v_.data() + off, ch.n);
     Eigen::Map<const Eigen::ArrayXf> g(cps.grad(ch.id) + ch.begin, ch.n);
     const float keep = decay ? 1.f - cfg_.lr * cfg_.weight_decay : 1.f;
+    if (kernels::use_avx512()) {
+      kernels::adamw_avx512(p.data(), m.data(), v.data(), g.data(), ch.n, b1, b2, step, bc2_sqrt, cfg_.eps, keep);
+      continue;
+    }
     // Eigen array expressions: one vectorised pass per line (sqrt included)
     m = b1 * m + (1.f - b1) * g;
     v = b2 * v + (1.f - b2) * g.square();

@@ -213,10 +213,14 @@ void attention_backward(MatRef dq, MatRef dk, MatRef dv, const CMatRef& dout, co
     vision::detail::gemm(dv_part[j], Pj.transpose(), dOj, false);
     Mat dS(Tq, Tk);  // dP
     vision::detail::gemm(dS, dOj, v.middleCols(g * hd, hd).transpose(), false);
-    // softmax backward: dS = P * (dP - rowsum(P * dP))
-    const Eigen::VectorXf rs = (Pj.array() * dS.array()).rowwise().sum();
-    dS = Pj.array() * (dS.array().colwise() - rs.array());
-    dS *= scale;
+    // softmax backward: dS = scale * P * (dP - rowsum(P * dP))
+    if (kernels::use_avx512()) {
+      for (Eigen::Index r = 0; r < Tq; ++r) kernels::softmax_backward_avx512(dS.row(r).data(), Pj.row(r).data(), Tk, scale);
+    } else {
+      const Eigen::VectorXf rs = (Pj.array() * dS.array()).rowwise().sum();
+      dS = Pj.array() * (dS.array().colwise() - rs.array());
+      dS *= scale;
+    }
     vision::detail::gemm(dq.middleCols(j * hd, hd), dS, k.middleCols(g * hd, hd), false);
     dk_part[j].resize(Tk, hd);
     vision::detail::gemm(dk_part[j], dS.transpose(), q.middleCols(j * hd, hd), false);

@@ -107,4 +107,39 @@ void silu_mul_backward_avx512(float* dg, float* du, const float* dh, const float
   }
 }
 
+void softmax_backward_avx512(float* d, const float* p, int64_t n, float scale) {
+  __m512 acc = _mm512_setzero_ps();
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    acc = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(in, p + j), _mm512_maskz_loadu_ps(in, d + j), acc);
+  }
+  const __m512 dot = _mm512_set1_ps(_mm512_reduce_add_ps(acc)), vs = _mm512_set1_ps(scale);
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    const __m512 pv = _mm512_maskz_loadu_ps(in, p + j);
+    const __m512 dv = _mm512_sub_ps(_mm512_maskz_loadu_ps(in, d + j), dot);
+    _mm512_mask_storeu_ps(d + j, in, _mm512_mul_ps(_mm512_mul_ps(pv, dv), vs));
+  }
+}
+
+void adamw_avx512(float* p, float* m, float* v, const float* g, int64_t n, float b1, float b2, float step,
+                  float bc2_sqrt, float eps, float keep) {
+  const __m512 vb1 = _mm512_set1_ps(b1), vb2 = _mm512_set1_ps(b2), c1 = _mm512_set1_ps(1.f - b1),
+               c2 = _mm512_set1_ps(1.f - b2), vstep = _mm512_set1_ps(step), vbc = _mm512_set1_ps(bc2_sqrt),
+               veps = _mm512_set1_ps(eps), vkeep = _mm512_set1_ps(keep);
+  for (int64_t j = 0; j < n; j += 16) {
+    const __mmask16 in = lanes(n - j);
+    const __m512 gv = _mm512_maskz_loadu_ps(in, g + j);
+    const __m512 mv = _mm512_add_ps(_mm512_mul_ps(vb1, _mm512_maskz_loadu_ps(in, m + j)), _mm512_mul_ps(c1, gv));
+    const __m512 vv =
+        _mm512_add_ps(_mm512_mul_ps(vb2, _mm512_maskz_loadu_ps(in, v + j)), _mm512_mul_ps(c2, _mm512_mul_ps(gv, gv)));
+    const __m512 den = _mm512_add_ps(_mm512_div_ps(_mm512_sqrt_ps(vv), vbc), veps);
+    const __m512 pv = _mm512_sub_ps(_mm512_mul_ps(_mm512_maskz_loadu_ps(in, p + j), vkeep),
+                                    _mm512_div_ps(_mm512_mul_ps(vstep, mv), den));
+    _mm512_mask_storeu_ps(m + j, in, mv);
+    _mm512_mask_storeu_ps(v + j, in, vv);
+    _mm512_mask_storeu_ps(p + j, in, pv);
+  }
+}
+
 }  // namespace insightmap::model::kernels

@@ -17,5 +17,11 @@ float softmax_lse_avx512(float* p, const float* x, int64_t n);
 void silu_mul_avx512(float* h, const float* g, const float* u, int64_t n);
 // du = dh * silu(g); dg = dh * u * s * (1 + g (1 - s)) with s = sigmoid(g).
 void silu_mul_backward_avx512(float* dg, float* du, const float* dh, const float* g, const float* u, int64_t n);
+// Softmax backward of one row: on entry d holds dL/dp, on exit scale * p * (d - sum_j p_j d_j).
+void softmax_backward_avx512(float* d, const float* p, int64_t n, float scale);
+// One AdamW update of n elements, in the order of AdamW::step's portable path:
+// m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2;  p = p keep - step m / (sqrt(v) / bc2_sqrt + eps).
+void adamw_avx512(float* p, float* m, float* v, const float* g, int64_t n, float b1, float b2, float step,
+                  float bc2_sqrt, float eps, float keep);
 
 }  // namespace insightmap::model::kernels

@@ -178,3 +178,43 @@ TEST(Vecmath, SoftmaxLogSumExpAndSwiGluMatchTheReference) {
     }
   }
 }
+
+TEST(Vecmath, SoftmaxBackwardAndAdamWMatchTheReference) {
+  if (!use_avx512()) GTEST_SKIP() << "AVX-512 kernels off on this machine";
+  std::mt19937 rng(8);
+  for (int64_t n : {1, 15, 16, 33, 320}) {
+    std::vector<float> p = randoms(static_cast<size_t>(n), 1.f, rng), d = randoms(static_cast<size_t>(n), 2.f, rng);
+    for (float& x : p) x = std::abs(x);
+    if (n > 2) p[1] = 0.f;  // a masked key: its gradient must be exactly 0
+    const std::vector<float> d0 = d;
+    const float scale = 0.177f;
+    softmax_backward_avx512(d.data(), p.data(), n, scale);
+    double dot = 0;
+    for (int64_t j = 0; j < n; ++j) dot += static_cast<double>(p[static_cast<size_t>(j)]) * d0[static_cast<size_t>(j)];
+    for (int64_t j = 0; j < n; ++j) {
+      const size_t i = static_cast<size_t>(j);
+      const double ref = scale * p[i] * (d0[i] - dot);
+      ASSERT_NEAR(d[i], ref, 1e-6 * (1 + std::abs(ref))) << j << " of " << n;
+    }
+    if (n > 2) {
+      EXPECT_EQ(d[1], 0.f);
+    }
+
+    // AdamW: the update of AdamW::step (t = 3, weight decay on), against double arithmetic.
+    std::vector<float> w = randoms(static_cast<size_t>(n), 1.f, rng), m = randoms(static_cast<size_t>(n), 0.1f, rng),
+                       v = randoms(static_cast<size_t>(n), 0.01f, rng), g = randoms(static_cast<size_t>(n), 1.f, rng);
+    for (float& x : v) x = std::abs(x);
+    const std::vector<float> w0 = w, m0 = m, v0 = v;
+    const float b1 = 0.9f, b2 = 0.95f, lr = 1e-3f, eps = 1e-8f, keep = 1.f - lr * 0.1f;
+    const float step = lr / (1.f - b1 * b1 * b1), bc2_sqrt = std::sqrt(1.f - b2 * b2 * b2);
+    adamw_avx512(w.data(), m.data(), v.data(), g.data(), n, b1, b2, step, bc2_sqrt, eps, keep);
+    for (size_t i = 0; i < w.size(); ++i) {
+      const double mr = b1 * static_cast<double>(m0[i]) + (1.0 - b1) * g[i];
+      const double vr = b2 * static_cast<double>(v0[i]) + (1.0 - b2) * static_cast<double>(g[i]) * g[i];
+      const double wr = w0[i] * static_cast<double>(keep) - step * mr / (std::sqrt(vr) / bc2_sqrt + eps);
+      ASSERT_NEAR(m[i], mr, 1e-6 * (1 + std::abs(mr))) << i;
+      ASSERT_NEAR(v[i], vr, 1e-6 * (1 + std::abs(vr))) << i;
+      ASSERT_NEAR(w[i], wr, 1e-6 * (1 + std::abs(wr))) << i;
+    }
+  }
+}
