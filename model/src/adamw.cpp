@@ -43,8 +43,8 @@ void AdamW::step(ParamStore& ps) {
   const float step = cfg_.lr / bc1;
   const float bc2_sqrt = std::sqrt(bc2);
   // The update is element-wise: run it over cache-sized chunks of every trainable tensor, spread
-  // over the OpenMP threads. Each chunk's three passes then touch memory once, and the result is
-  // the same float for float whatever the chunking or thread count.
+  // over the OpenMP threads; the result is the same float for float whatever the chunking or
+  // thread count (on a given path: AVX-512 or portable).
   constexpr Eigen::Index kChunk = 16384;
   struct Chunk {
     int id;
@@ -64,14 +64,17 @@ void AdamW::step(ParamStore& ps) {
     const auto& inf = cps.info(ch.id);
     const bool decay = cfg_.weight_decay > 0.f && (cfg_.decay_1d || inf.shape.size() > 1);
     const size_t off = inf.offset + static_cast<size_t>(ch.begin);
-    Eigen::Map<Eigen::ArrayXf> p(values + off, ch.n), m(m_.data() + off, ch.n), v(v_.data() + off, ch.n);
-    Eigen::Map<const Eigen::ArrayXf> g(cps.grad(ch.id) + ch.begin, ch.n);
+    float *pp = values + off, *mp = m_.data() + off, *vp = v_.data() + off;
+    const float* gp = cps.grad(ch.id) + ch.begin;
     const float keep = decay ? 1.f - cfg_.lr * cfg_.weight_decay : 1.f;
     if (kernels::use_avx512()) {
-      kernels::adamw_avx512(p.data(), m.data(), v.data(), g.data(), ch.n, b1, b2, step, bc2_sqrt, cfg_.eps, keep);
+      kernels::adamw_avx512(pp, mp, vp, gp, ch.n, b1, b2, step, bc2_sqrt, cfg_.eps, keep);
       continue;
     }
-    // Eigen array expressions: one vectorised pass per line (sqrt included)
+    // Eigen array expressions: one vectorised pass per line (sqrt included), each over one
+    // cache-sized chunk
+    Eigen::Map<Eigen::ArrayXf> p(pp, ch.n), m(mp, ch.n), v(vp, ch.n);
+    Eigen::Map<const Eigen::ArrayXf> g(gp, ch.n);
     m = b1 * m + (1.f - b1) * g;
     v = b2 * v + (1.f - b2) * g.square();
     p = p * keep - step * m / (v.sqrt() / bc2_sqrt + cfg_.eps);

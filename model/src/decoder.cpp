@@ -81,11 +81,11 @@ class NormGrads {
       if (i == id) return buf_.data() + static_cast<size_t>(t) * stride_ + off;
     throw std::logic_error("decoder backward: norm weight not registered");
   }
-  void reduce(ParamStore& ps) {
+  void reduce() {
     for (const auto& [id, off] : ids_) {
-      if (!ps.info(id).trainable) continue;
-      const Eigen::Index n = static_cast<Eigen::Index>(ps.info(id).size);
-      Eigen::Map<Eigen::ArrayXf> g(ps.grad(id), n);
+      if (!ps_.info(id).trainable) continue;
+      const Eigen::Index n = static_cast<Eigen::Index>(ps_.info(id).size);
+      Eigen::Map<Eigen::ArrayXf> g(ps_.grad(id), n);
       for (int t = 0; t < tasks_; ++t) g += Eigen::Map<const Eigen::ArrayXf>(buf_.data() + t * stride_ + off, n);
     }
   }
@@ -423,7 +423,7 @@ Mat MotDecoder::backward(ParamStore& ps, const Mat& dh, DecoderActivations& act)
       vision::detail::serial_gemm(blk(db, r), blk(du, r), ps.mat(P.up[e]), true);
     });
     first = false;
-    norms.reduce(ps);
+    norms.reduce();
     for (const Rows& r : rs) {
       wg.add(P.down[r.e], -1, dx, m, r);
       wg.add(P.gate[r.e], -1, dg, b, r);
@@ -438,7 +438,7 @@ Mat MotDecoder::backward(ParamStore& ps, const Mat& dh, DecoderActivations& act)
                             ps.value(P.post_norm[e]), A.data(S.rstd2) + r.r0);
       vision::detail::serial_gemm(blk(d_o, r), blk(dx, r), ps.mat(P.o_w[e]), false);
     });
-    norms.reduce(ps);
+    norms.reduce();
     ops::attention_backward(dq, dk, dv, d_o, A.data(S.P), q, k, v, shape);
     // Rows: RoPE and the per-head q/k norms back to the projections, then da.
     norms.reset({P.q_norm[kUnd], P.q_norm[kGen], P.k_norm[kUnd], P.k_norm[kGen]});
@@ -458,7 +458,7 @@ Mat MotDecoder::backward(ParamStore& ps, const Mat& dh, DecoderActivations& act)
       vision::detail::serial_gemm(blk(da, r), blk(dkp, r), ps.mat(P.k_w[e]), true);
       vision::detail::serial_gemm(blk(da, r), blk(dv, r), ps.mat(P.v_w[e]), true);
     });
-    norms.reduce(ps);
+    norms.reduce();
     // Weights of the attention half (dx is d x_mid until the next row phase).
     for (const Rows& r : rs) {
       wg.add(P.o_w[r.e], -1, dx, o, r);
@@ -474,7 +474,7 @@ Mat MotDecoder::backward(ParamStore& ps, const Mat& dh, DecoderActivations& act)
     if (first) blk(dx, r).setZero();
     apply_pending(t, r);
   });
-  norms.reduce(ps);
+  norms.reduce();
   return Mat(dx);
 }
 

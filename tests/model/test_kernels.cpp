@@ -3,9 +3,13 @@
 // same executable also runs with INSIGHTMAP_KERNELS=portable (tests/model/llm.cmake), where the
 // products go to OpenBLAS through the same adapter and the AVX-512-only cases skip.
 #include "sgemm.hpp"
+#include "insightmap/model/adamw.hpp"
+#include "insightmap/model/param_store.hpp"
 #include "vecmath_kernel.hpp"
 
 #include <gtest/gtest.h>
+
+#include <algorithm>
 
 #include <cmath>
 #include <random>
@@ -179,7 +183,7 @@ TEST(Vecmath, SoftmaxLogSumExpAndSwiGluMatchTheReference) {
   }
 }
 
-TEST(Vecmath, SoftmaxBackwardAndAdamWMatchTheReference) {
+TEST(Vecmath, SoftmaxBackwardMatchesTheReference) {
   if (!use_avx512()) GTEST_SKIP() << "AVX-512 kernels off on this machine";
   std::mt19937 rng(8);
   for (int64_t n : {1, 15, 16, 33, 320}) {
@@ -199,22 +203,60 @@ TEST(Vecmath, SoftmaxBackwardAndAdamWMatchTheReference) {
     if (n > 2) {
       EXPECT_EQ(d[1], 0.f);
     }
+  }
+}
 
-    // AdamW: the update of AdamW::step (t = 3, weight decay on), against double arithmetic.
-    std::vector<float> w = randoms(static_cast<size_t>(n), 1.f, rng), m = randoms(static_cast<size_t>(n), 0.1f, rng),
-                       v = randoms(static_cast<size_t>(n), 0.01f, rng), g = randoms(static_cast<size_t>(n), 1.f, rng);
-    for (float& x : v) x = std::abs(x);
-    const std::vector<float> w0 = w, m0 = m, v0 = v;
-    const float b1 = 0.9f, b2 = 0.95f, lr = 1e-3f, eps = 1e-8f, keep = 1.f - lr * 0.1f;
-    const float step = lr / (1.f - b1 * b1 * b1), bc2_sqrt = std::sqrt(1.f - b2 * b2 * b2);
-    adamw_avx512(w.data(), m.data(), v.data(), g.data(), n, b1, b2, step, bc2_sqrt, eps, keep);
-    for (size_t i = 0; i < w.size(); ++i) {
-      const double mr = b1 * static_cast<double>(m0[i]) + (1.0 - b1) * g[i];
-      const double vr = b2 * static_cast<double>(v0[i]) + (1.0 - b2) * static_cast<double>(g[i]) * g[i];
-      const double wr = w0[i] * static_cast<double>(keep) - step * mr / (std::sqrt(vr) / bc2_sqrt + eps);
-      ASSERT_NEAR(m[i], mr, 1e-6 * (1 + std::abs(mr))) << i;
-      ASSERT_NEAR(v[i], vr, 1e-6 * (1 + std::abs(vr))) << i;
-      ASSERT_NEAR(w[i], wr, 1e-6 * (1 + std::abs(wr))) << i;
+// AdamW::step on whichever path this machine runs (test_kernels_portable forces the Eigen one),
+// over tensors cut into several chunks and a frozen one, against double arithmetic.
+TEST(AdamWStep, MatchesADoubleReferenceOnEitherPath) {
+  using insightmap::model::AdamW;
+  using insightmap::model::AdamWConfig;
+  using insightmap::model::ParamStore;
+  ParamStore ps;
+  const auto w = ps.declare("w", {70, 500});  // 35,000 floats: three chunks, the last partial
+  const auto b = ps.declare("b", {33});
+  const auto f = ps.declare("frozen", {5}, false);
+  ps.finalize();
+  std::mt19937 rng(9);
+  for (auto id : {w, b, f}) {
+    const size_t n = ps.info(id).size;
+    const std::vector<float> v0 = randoms(n, 1.f, rng), g0 = randoms(n, 1.f, rng);
+    std::copy(v0.begin(), v0.end(), ps.value(id));
+    std::copy(g0.begin(), g0.end(), ps.grad(id));
+  }
+  const std::vector<float> start = ps.values();
+  AdamWConfig c;
+  c.lr = 1e-3f;
+  c.eps = 1e-8f;
+  c.weight_decay = 0.1f;
+  c.decay_1d = false;
+  AdamW opt(ps, c);
+  std::vector<double> m(start.size(), 0.0), v(start.size(), 0.0), ref(start.begin(), start.end());
+  for (int t = 1; t <= 3; ++t) {
+    opt.step(ps);
+    for (auto id : {w, b}) {
+      const auto& inf = ps.info(id);
+      const double keep = id == w ? 1.0 - static_cast<double>(c.lr) * c.weight_decay : 1.0;
+      for (size_t k = 0; k < inf.size; ++k) {
+        const size_t i = inf.offset + k;
+        const double g = ps.grad(id)[k];
+        m[i] = c.beta1 * m[i] + (1.0 - c.beta1) * g;
+        v[i] = c.beta2 * v[i] + (1.0 - c.beta2) * g * g;
+        const double bc1 = 1.0 - std::pow(static_cast<double>(c.beta1), t);
+        const double bc2 = 1.0 - std::pow(static_cast<double>(c.beta2), t);
+        ref[i] = ref[i] * keep - c.lr / bc1 * m[i] / (std::sqrt(v[i]) / std::sqrt(bc2) + c.eps);
+      }
     }
   }
+  const ParamStore& cps = ps;
+  for (auto id : {w, b}) {
+    const auto& inf = cps.info(id);
+    for (size_t k = 0; k < inf.size; ++k) {
+      const size_t i = inf.offset + k;
+      ASSERT_NEAR(cps.value(id)[k], ref[i], 1e-6 * (1 + std::abs(ref[i]))) << inf.name << "[" << k << "]";
+      ASSERT_NEAR(opt.first_moment()[i], m[i], 1e-6 * (1 + std::abs(m[i])));
+      ASSERT_NEAR(opt.second_moment()[i], v[i], 1e-6 * (1 + v[i]));
+    }
+  }
+  for (size_t k = 0; k < 5; ++k) EXPECT_EQ(cps.value(f)[k], start[cps.info(f).offset + k]) << "frozen moved";
 }
