@@ -54,8 +54,14 @@ const float* bias(const ParamStore& ps, ParamId id) { return ps.value(id); }
 
 // Runs f(t, rows) for every row run of task list t, one task list per thread (static schedule).
 // t indexes per-task scratch: each task list runs on one thread.
+// One task list runs on the calling thread, outside any region, so that the products inside may
+// still split over the threads (decoding: a product of one row is split by its weight's rows).
 template <class F>
 void for_row_tasks(const std::vector<std::vector<Rows>>& tasks, F&& f) {
+  if (tasks.size() == 1) {
+    for (const Rows& r : tasks[0]) f(0, r);
+    return;
+  }
 #pragma omp parallel for schedule(static, 1) num_threads(static_cast<int>(tasks.size())) if (tasks.size() > 1)
   for (size_t t = 0; t < tasks.size(); ++t)
     for (const Rows& r : tasks[t]) f(static_cast<int>(t), r);
@@ -164,10 +170,7 @@ void pre_attention(const ParamStore& ps, const detail::PackedWeights& pw, const 
                    const DecoderLayerParams& P, const CMatRef& x, const std::vector<Rows>& rs, PreAttn& o,
                    const ops::RopeTable& rope) {
   const int hd = c.head_dim(), NH = c.num_attention_heads, NKV = c.num_key_value_heads;
-  const auto tasks = row_tasks(rs, omp_get_max_threads());
-#pragma omp parallel for schedule(static, 1) num_threads(static_cast<int>(tasks.size())) if (tasks.size() > 1)
-  for (size_t ti = 0; ti < tasks.size(); ++ti)
-    for (const Rows& r : tasks[ti]) {
+  for_row_tasks(row_tasks(rs, omp_get_max_threads()), [&](int, const Rows& r) {
       const int e = r.e;
       ops::rmsnorm_forward(blk(o.a, r), o.rstd1 + r.r0, blk(x, r), ps.value(P.in_norm[e]), c.rms_norm_eps);
       detail::linear_forward(blk(o.qp, r), blk(o.a, r), ps, P.q_w[e], bias(ps, P.q_b[e]), &pw);
@@ -182,7 +185,7 @@ void pre_attention(const ParamStore& ps, const detail::PackedWeights& pw, const 
       ops::rmsnorm_forward(kv, o.kr + r.r0 * NKV, kpv, ps.value(P.k_norm[e]), c.rms_norm_eps);
       ops::rope_forward(blk(o.q, r), rope, NH, hd, r.r0);
       ops::rope_forward(blk(o.k, r), rope, NKV, hd, r.r0);
-    }
+  });
 }
 
 // Per-token part after attention: x_mid = x + o Wo^T; b = RMSNorm(x_mid); m = swiglu(g, u);
@@ -195,10 +198,7 @@ struct PostAttn {
 void post_attention(const ParamStore& ps, const detail::PackedWeights& pw, const LlmConfig& c,
                     const DecoderLayerParams& P, const CMatRef& x, const CMatRef& o, const std::vector<Rows>& rs,
                     PostAttn& s) {
-  const auto tasks = row_tasks(rs, omp_get_max_threads());
-#pragma omp parallel for schedule(static, 1) num_threads(static_cast<int>(tasks.size())) if (tasks.size() > 1)
-  for (size_t ti = 0; ti < tasks.size(); ++ti)
-    for (const Rows& r : tasks[ti]) {
+  for_row_tasks(row_tasks(rs, omp_get_max_threads()), [&](int, const Rows& r) {
       const int e = r.e;
       auto xm = blk(s.x_mid, r);
       detail::linear_forward(xm, blk(o, r), ps, P.o_w[e], nullptr, &pw);
@@ -210,7 +210,7 @@ void post_attention(const ParamStore& ps, const detail::PackedWeights& pw, const
       auto out = blk(s.out, r);
       detail::linear_forward(out, blk(s.m, r), ps, P.down[e], nullptr, &pw);
       out += xm;
-    }
+  });
 }
 
 Mat apply_final_norm(const ParamStore& ps, const LlmConfig& c, const ParamId fn[2], const CMatRef& x,

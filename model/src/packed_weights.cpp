@@ -37,7 +37,7 @@ const kernels::PackedB* PackedWeights::find(ParamId id) const {
 void linear_forward(MatRef y, const CMatRef& x, const ParamStore& ps, ParamId w, const float* b,
                     const PackedWeights* packs) {
   const kernels::PackedB* pw = packs ? packs->find(w) : nullptr;
-  if (!pw) {
+  if (!pw || x.rows() < kernels::kMinKernelRows) {  // the packed form is for the matrix kernel only
     ops::linear_forward(y, x, ps.mat(w), b);
     return;
   }

@@ -24,6 +24,9 @@ namespace insightmap::model::vision::detail {
 // Multiply-adds per thread below which a product stays on one thread (~0.2 ms of work): a
 // parallel region costs far less than that on an idle machine and not much more on a loaded one.
 inline constexpr double kMinGemmWorkPerThread = 2e6;
+// Bytes of the matrix operand per thread below which a product of fewer than kMinKernelRows rows
+// stays on one thread (~10 us of streaming from cache).
+inline constexpr double kMinVectorBytesPerThread = 128 * 1024;
 
 // Row and column strides (in elements) of an Eigen expression with direct access: a Matrix,
 // Map, Ref, Block or Transpose of one of them.
@@ -66,8 +69,13 @@ void serial_gemm(Out&& out, const A& a, const B& b, bool accumulate) {
 template <class Out, class A, class B>
 void gemm(Out&& out, const A& a, const B& b, bool accumulate) {
   const double work = static_cast<double>(out.rows()) * static_cast<double>(out.cols()) * static_cast<double>(a.cols());
-  const int nt = omp_in_parallel() ? 1
-                                   : std::min<int>(omp_get_max_threads(), static_cast<int>(work / kMinGemmWorkPerThread));
+  // A product of a few rows (decoding) is bound by reading b, not by arithmetic: it is split
+  // when b is large enough that each thread streams at least kMinVectorBytesPerThread of it.
+  const double per_thread = out.rows() < kernels::kMinKernelRows
+                                ? static_cast<double>(b.rows()) * static_cast<double>(b.cols()) * sizeof(float) /
+                                      kMinVectorBytesPerThread
+                                : work / kMinGemmWorkPerThread;
+  const int nt = omp_in_parallel() ? 1 : std::min<int>(omp_get_max_threads(), static_cast<int>(per_thread));
   if (nt <= 1) {
     serial_gemm(out, a, b, accumulate);
     return;
