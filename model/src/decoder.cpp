@@ -439,7 +439,7 @@ Mat MotDecoder::backward(ParamStore& ps, const Mat& dh, DecoderActivations& act)
       vision::detail::serial_gemm(blk(d_o, r), blk(dx, r), ps.mat(P.o_w[e]), false);
     });
     norms.reduce();
-    ops::attention_backward(dq, dk, dv, d_o, A.data(S.P), q, k, v, shape);
+    ops::attention_backward(dq, dk, dv, d_o, A.data(S.P), q, k, v, *act.mask, shape);
     // Rows: RoPE and the per-head q/k norms back to the projections, then da.
     norms.reset({P.q_norm[kUnd], P.q_norm[kGen], P.k_norm[kUnd], P.k_norm[kGen]});
     for_row_tasks(tasks, [&](int t, const Rows& r) {

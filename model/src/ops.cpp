@@ -148,56 +148,93 @@ void swiglu_backward(MatRef dg, MatRef du, const CMatRef& dh, const CMatRef& g, 
 
 // ---- attention ------------------------------------------------------------------------------------
 
-void attention_forward(MatRef o, float* P, const CMatRef& q, const CMatRef& k, const CMatRef& v,
-                       const BoolMat& allowed, const AttnShape& s) {
-  const Eigen::Index Tq = q.rows(), Tk = k.rows();
+namespace {
+
+// Query rows [r0, r1) allow keys only inside [lo, hi): a block's products and softmax skip the keys
+// outside (later text of a causal split, other samples of a packed sequence). Blocks of kSpanRows
+// rows: small enough to follow a causal mask closely, large enough for whole kernel tiles.
+struct KeySpan {
+  Eigen::Index r0, r1, lo, hi;
+};
+constexpr Eigen::Index kSpanRows = 48;
+
+std::vector<KeySpan> key_spans(const BoolMat& allowed) {
+  const Eigen::Index Tq = allowed.rows(), Tk = allowed.cols();
+  std::vector<KeySpan> out;
+  for (Eigen::Index r0 = 0; r0 < Tq; r0 += kSpanRows) {
+    KeySpan sp{r0, std::min(Tq, r0 + kSpanRows), Tk, 0};
+    for (Eigen::Index r = sp.r0; r < sp.r1; ++r) {
+      const uint8_t* m = allowed.row(r).data();
+      Eigen::Index a = 0, b = Tk;
+      while (a < Tk && !m[a]) ++a;
+      if (a == Tk) throw std::invalid_argument("attention: query " + std::to_string(r) + " may attend to no key");
+      while (!m[b - 1]) --b;
+      sp.lo = std::min(sp.lo, a);
+      sp.hi = std::max(sp.hi, b);
+    }
+    out.push_back(sp);
+  }
+  return out;
+}
+
+void check_mask(const BoolMat& allowed, Eigen::Index Tq, Eigen::Index Tk) {
   if (allowed.rows() != Tq || allowed.cols() != Tk)
     throw std::invalid_argument("attention: mask is " + std::to_string(allowed.rows()) + "x" +
                                 std::to_string(allowed.cols()) + ", expected " + std::to_string(Tq) + "x" +
                                 std::to_string(Tk));
-  for (Eigen::Index r = 0; r < Tq; ++r)
-    if (allowed.row(r).maxCoeff() == 0)
-      throw std::invalid_argument("attention: query " + std::to_string(r) + " may attend to no key");
+}
+
+}  // namespace
+
+void attention_forward(MatRef o, float* P, const CMatRef& q, const CMatRef& k, const CMatRef& v,
+                       const BoolMat& allowed, const AttnShape& s) {
+  const Eigen::Index Tq = q.rows(), Tk = k.rows();
+  check_mask(allowed, Tq, Tk);
+  const std::vector<KeySpan> spans = key_spans(allowed);
   const bool fast = kernels::use_avx512();
-  // Portable path: keep (0/1) and bias (0/-inf) forms of the mask, shared by every head.
-  Mat keep, bias;
-  if (!fast) {
-    keep = allowed.cast<float>();
-    const float ninf = -std::numeric_limits<float>::infinity();
-    bias = (keep.array() > 0.5f).select(Mat::Zero(Tq, Tk), Mat::Constant(Tq, Tk, ninf));
-  }
-  const int G = s.heads / s.kv_heads;
-  const float scale = 1.f / std::sqrt(static_cast<float>(s.head_dim));
+  const int G = s.heads / s.kv_heads, hd = s.head_dim;
+  const float scale = 1.f / std::sqrt(static_cast<float>(hd));
   std::vector<float> scratch;
   if (!P) scratch.resize(static_cast<size_t>(s.heads) * Tq * Tk);
   float* probs = P ? P : scratch.data();
   // threads only pay off for real work; tiny decode-sized problems stay on the calling thread
-  const bool par = static_cast<double>(Tq) * Tk * s.head_dim * s.heads > 2e5;
+  const bool par = static_cast<double>(Tq) * Tk * hd * s.heads > 2e5;
 #pragma omp parallel for schedule(static) if (par)
   for (int j = 0; j < s.heads; ++j) {
     const int g = j / G;
     Eigen::Map<Mat> S(probs + static_cast<size_t>(j) * Tq * Tk, Tq, Tk);
-    vision::detail::gemm(S, q.middleCols(j * s.head_dim, s.head_dim), k.middleCols(g * s.head_dim, s.head_dim).transpose(),
-                         false);
-    // masked softmax over keys of scale * S: masked entries are exactly 0
-    if (fast) {
-      for (Eigen::Index r = 0; r < Tq; ++r) kernels::softmax_masked_avx512(S.row(r).data(), allowed.row(r).data(), Tk, scale);
-    } else {
-      // the max is taken over allowed keys (masked scores are -inf), the exp of masked entries is
-      // multiplied by 0.
-      S = S * scale + bias;
-      const Eigen::VectorXf mx = S.rowwise().maxCoeff();
-      S = ((S.colwise() - mx).array().exp() * keep.array()).matrix();
-      const Eigen::VectorXf inv = S.rowwise().sum().cwiseInverse();  // sum >= 1 (the max gives exp(0))
-      S = inv.asDiagonal() * S;
+    for (const KeySpan& sp : spans) {
+      const Eigen::Index n = sp.r1 - sp.r0, w = sp.hi - sp.lo;
+      auto Sb = S.block(sp.r0, sp.lo, n, w);
+      // probabilities outside the span are exactly 0 (the backward reads whole rows of P)
+      S.middleRows(sp.r0, n).leftCols(sp.lo).setZero();
+      S.middleRows(sp.r0, n).rightCols(Tk - sp.hi).setZero();
+      vision::detail::gemm(Sb, q.block(sp.r0, j * hd, n, hd), k.block(sp.lo, g * hd, w, hd).transpose(), false);
+      // masked softmax over keys of scale * S: masked entries are exactly 0
+      if (fast) {
+        for (Eigen::Index r = 0; r < n; ++r)
+          kernels::softmax_masked_avx512(&Sb(r, 0), allowed.row(sp.r0 + r).data() + sp.lo, w, scale);
+      } else {
+        // the max is taken over allowed keys, the exp of masked entries is multiplied by 0
+        const auto keep = allowed.block(sp.r0, sp.lo, n, w).cast<float>().array();
+        const float ninf = -std::numeric_limits<float>::infinity();
+        Mat z = (keep > 0.5f).select(Sb.array() * scale, ninf).matrix();
+        const Eigen::VectorXf mx = z.rowwise().maxCoeff();
+        z = ((z.colwise() - mx).array().exp() * keep).matrix();
+        const Eigen::VectorXf inv = z.rowwise().sum().cwiseInverse();  // sum >= 1 (the max gives exp(0))
+        Sb = inv.asDiagonal() * z;
+      }
+      vision::detail::gemm(o.block(sp.r0, j * hd, n, hd), Sb, v.block(sp.lo, g * hd, w, hd), false);
     }
-    vision::detail::gemm(o.middleCols(j * s.head_dim, s.head_dim), S, v.middleCols(g * s.head_dim, s.head_dim), false);
   }
 }
 
 void attention_backward(MatRef dq, MatRef dk, MatRef dv, const CMatRef& dout, const float* P,
-                        const CMatRef& q, const CMatRef& k, const CMatRef& v, const AttnShape& s) {
+                        const CMatRef& q, const CMatRef& k, const CMatRef& v, const BoolMat& allowed,
+                        const AttnShape& s) {
   const Eigen::Index Tq = q.rows(), Tk = k.rows();
+  check_mask(allowed, Tq, Tk);
+  const std::vector<KeySpan> spans = key_spans(allowed);
   const int G = s.heads / s.kv_heads;
   const int hd = s.head_dim;
   const float scale = 1.f / std::sqrt(static_cast<float>(hd));
@@ -208,22 +245,27 @@ void attention_backward(MatRef dq, MatRef dk, MatRef dv, const CMatRef& dout, co
   for (int j = 0; j < s.heads; ++j) {
     const int g = j / G;
     Eigen::Map<const Mat> Pj(P + static_cast<size_t>(j) * Tq * Tk, Tq, Tk);
-    const auto dOj = dout.middleCols(j * hd, hd);
-    dv_part[j].resize(Tk, hd);
-    vision::detail::gemm(dv_part[j], Pj.transpose(), dOj, false);
-    Mat dS(Tq, Tk);  // dP
-    vision::detail::gemm(dS, dOj, v.middleCols(g * hd, hd).transpose(), false);
-    // softmax backward: dS = scale * P * (dP - rowsum(P * dP))
-    if (kernels::use_avx512()) {
-      for (Eigen::Index r = 0; r < Tq; ++r) kernels::softmax_backward_avx512(dS.row(r).data(), Pj.row(r).data(), Tk, scale);
-    } else {
-      const Eigen::VectorXf rs = (Pj.array() * dS.array()).rowwise().sum();
-      dS = Pj.array() * (dS.array().colwise() - rs.array());
-      dS *= scale;
+    dk_part[j].setZero(Tk, hd);
+    dv_part[j].setZero(Tk, hd);
+    Mat dS;
+    for (const KeySpan& sp : spans) {
+      const Eigen::Index n = sp.r1 - sp.r0, w = sp.hi - sp.lo;
+      const auto Pb = Pj.block(sp.r0, sp.lo, n, w);
+      const auto dOb = dout.block(sp.r0, j * hd, n, hd);
+      vision::detail::gemm(dv_part[j].middleRows(sp.lo, w), Pb.transpose(), dOb, true);
+      dS.resize(n, w);  // dP
+      vision::detail::gemm(dS, dOb, v.block(sp.lo, g * hd, w, hd).transpose(), false);
+      // softmax backward: dS = scale * P * (dP - rowsum(P * dP))
+      if (kernels::use_avx512()) {
+        for (Eigen::Index r = 0; r < n; ++r) kernels::softmax_backward_avx512(&dS(r, 0), Pj.data() + (sp.r0 + r) * Tk + sp.lo, w, scale);
+      } else {
+        const Eigen::VectorXf rs = (Pb.array() * dS.array()).rowwise().sum();
+        dS = Pb.array() * (dS.array().colwise() - rs.array());
+        dS *= scale;
+      }
+      vision::detail::gemm(dq.block(sp.r0, j * hd, n, hd), dS, k.block(sp.lo, g * hd, w, hd), false);
+      vision::detail::gemm(dk_part[j].middleRows(sp.lo, w), dS.transpose(), q.block(sp.r0, j * hd, n, hd), true);
     }
-    vision::detail::gemm(dq.middleCols(j * hd, hd), dS, k.middleCols(g * hd, hd), false);
-    dk_part[j].resize(Tk, hd);
-    vision::detail::gemm(dk_part[j], dS.transpose(), q.middleCols(j * hd, hd), false);
   }
   dk.setZero();
   dv.setZero();

@@ -141,10 +141,58 @@ TEST(LlmOps, GqaAttentionGradientsUnderAnArbitraryMask) {
           EXPECT_EQ(P[static_cast<size_t>((h * Tq + r) * Tk + c)], 0.f);
         }
   Mat dq(Tq, 16), dk(Tk, 8), dv(Tk, 8);
-  ops::attention_backward(dq, dk, dv, R, P.data(), q, k, v, s);
+  ops::attention_backward(dq, dk, dv, R, P.data(), q, k, v, mask, s);
   expect_grad(q, dq, loss, "attention dq");
   expect_grad(k, dk, loss, "attention dk");
   expect_grad(v, dv, loss, "attention dv");
+}
+
+// The attention skips keys outside each block of query rows' span. Against a dense double-precision
+// reference on a packed sequence of two samples (causal text, then a sample whose image sees its
+// own text and itself): spans start late (the second sample) and end early (causal rows).
+TEST(LlmOps, AttentionOverKeySpansMatchesADenseReference) {
+  std::mt19937_64 rng(15);
+  const ops::AttnShape s{4, 2, 8};
+  const int T = 150, QD = 32, KD = 16, hd = 8, G = 2;
+  Mat q = randn(T, QD, rng), k = randn(T, KD, rng), v = randn(T, KD, rng), R = randn(T, QD, rng);
+  BoolMat mask = BoolMat::Zero(T, T);
+  for (int r = 0; r < 70; ++r)
+    for (int c = 0; c <= r; ++c) mask(r, c) = 1;  // sample 1: causal text
+  for (int r = 70; r < T; ++r)
+    for (int c = 70; c < T; ++c) mask(r, c) = r < 110 ? c <= r : c < T;  // sample 2: text, then a full image
+  std::vector<float> P(static_cast<size_t>(4 * T * T));
+  Mat o(T, QD), dq(T, QD), dk(T, KD), dv(T, KD);
+  ops::attention_forward(o, P.data(), q, k, v, mask, s);
+  ops::attention_backward(dq, dk, dv, R, P.data(), q, k, v, mask, s);
+  using MatD = Eigen::MatrixXd;
+  MatD ro = MatD::Zero(T, QD), rdq = MatD::Zero(T, QD), rdk = MatD::Zero(T, KD), rdv = MatD::Zero(T, KD);
+  for (int j = 0; j < 4; ++j) {
+    const int g = j / G;
+    const MatD qj = q.middleCols(j * hd, hd).cast<double>(), kg = k.middleCols(g * hd, hd).cast<double>(),
+               vg = v.middleCols(g * hd, hd).cast<double>(), dO = R.middleCols(j * hd, hd).cast<double>();
+    MatD S = qj * kg.transpose() / std::sqrt(double(hd));
+    for (int r = 0; r < T; ++r) {
+      double mx = -1e300;
+      for (int c = 0; c < T; ++c)
+        if (mask(r, c)) mx = std::max(mx, S(r, c));
+      double sum = 0;
+      for (int c = 0; c < T; ++c) sum += S(r, c) = mask(r, c) ? std::exp(S(r, c) - mx) : 0.0;
+      S.row(r) /= sum;
+    }
+    for (int r = 0; r < T; ++r)
+      for (int c = 0; c < T; ++c) ASSERT_NEAR(P[static_cast<size_t>((j * T + r) * T + c)], S(r, c), 1e-5);
+    ro.middleCols(j * hd, hd) = S * vg;
+    const MatD dP = dO * vg.transpose();
+    const Eigen::VectorXd rs = (S.array() * dP.array()).rowwise().sum();
+    const MatD dS = (S.array() * (dP.array().colwise() - rs.array())).matrix() / std::sqrt(double(hd));
+    rdq.middleCols(j * hd, hd) = dS * kg;
+    rdk.middleCols(g * hd, hd) += dS.transpose() * qj;
+    rdv.middleCols(g * hd, hd) += S.transpose() * dO;
+  }
+  EXPECT_LE((o.cast<double>() - ro).cwiseAbs().maxCoeff(), 1e-4);
+  EXPECT_LE((dq.cast<double>() - rdq).cwiseAbs().maxCoeff(), 1e-4);
+  EXPECT_LE((dk.cast<double>() - rdk).cwiseAbs().maxCoeff(), 1e-4);
+  EXPECT_LE((dv.cast<double>() - rdv).cwiseAbs().maxCoeff(), 1e-4);
 }
 
 TEST(LlmOps, GqaHeadMappingIsJDivG) {

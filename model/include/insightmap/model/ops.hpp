@@ -65,9 +65,12 @@ struct AttnShape {
 };
 void attention_forward(MatRef o, float* P, const CMatRef& q, const CMatRef& k, const CMatRef& v,
                        const BoolMat& allowed, const AttnShape& s);
-// dq (overwritten), dk/dv (overwritten) from do and the saved probabilities.
+// dq (overwritten), dk/dv (overwritten) from do, the saved probabilities and the forward's mask.
+// Both directions skip, per block of 48 query rows, the keys outside the span the block allows (a
+// causal split costs about half of a full one).
 void attention_backward(MatRef dq, MatRef dk, MatRef dv, const CMatRef& dout, const float* P,
-                        const CMatRef& q, const CMatRef& k, const CMatRef& v, const AttnShape& s);
+                        const CMatRef& q, const CMatRef& k, const CMatRef& v, const BoolMat& allowed,
+                        const AttnShape& s);
 
 // ---- losses -------------------------------------------------------------------------------------
 // Per-row cross entropy (natural log) of logits (N, V) against labels; returns ce (N). probs (N, V)
