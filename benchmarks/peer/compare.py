@@ -8,6 +8,8 @@ threads 1 and 2, on the reference config, and reports C++ / PyTorch-best ratios.
   binary keeps the environment as it is). The peer gets the glibc heap settings the C++ binaries
   make for themselves (PEER_HEAP). The peer's numerics are checked (--check) both with and
   without those variables, and its losses compared.
+* Both sides run --rounds times, interleaved; each figure is the median over rounds of the per-run
+  medians, and the ratio of every round on its own is printed beside it.
 * Prints a markdown table and writes a JSON result file (--out).
 
 Exit status: 0 when everything ran; 1 on a failed check or a missing/broken binary;
@@ -93,6 +95,9 @@ def main():
     ap.add_argument("--python", default="/usr/bin/python3", help="interpreter with Debian's python3-torch")
     ap.add_argument("--threads", default="1,2", help="comma-separated thread counts")
     ap.add_argument("--reps", type=int, default=10)
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="times every variant of both sides is run, interleaved; each figure is the median "
+                         "over rounds of the per-run medians")
     ap.add_argument("--out", default=os.path.join(ROOT, "build", "benchmarks", "model_vs_pytorch.json"))
     ap.add_argument("--peer-only", action="store_true", help="time only the peer (no C++ binary yet)")
     ap.add_argument("--enforce", action="store_true", help="exit 2 when a target is missed")
@@ -103,6 +108,8 @@ def main():
         ap.error("--threads '%s': expected comma-separated integers" % a.threads)
     if any(t < 1 for t in threads):
         ap.error("--threads '%s': every count must be >= 1" % a.threads)
+    if a.rounds < 1:
+        ap.error("--rounds %d: must be >= 1" % a.rounds)
     if a.reps < 1:
         ap.error("--reps %d: must be >= 1" % a.reps)
     if not a.peer_only and not os.access(a.cpp, os.X_OK):
@@ -136,27 +143,51 @@ def main():
     if not kernel_agree:
         return 1
 
-    # 3. Timings, C++ and peer in the same run, alternating per thread count. With several
-    # threads both also run with OMP_WAIT_POLICY=PASSIVE: OpenMP's spinning workers and
+    # 3. Timings, C++ and peer in the same run, alternating per thread count and repeated over
+    # --rounds rounds, so that a burst of load from other tenants of a shared machine lands on both
+    # sides alike; each variant's figure is the median over rounds of its per-run medians. With
+    # several threads both also run with OMP_WAIT_POLICY=PASSIVE: OpenMP's spinning workers and
     # OpenBLAS's own pthread pool compete for the same cores, and on a busy machine the passive
     # policy is several times faster; each side's best is the minimum over its variants.
-    runs = {"cpp": {}, "pytorch": {}}  # label -> result; label = threads or "threads/passive"
-    for t in threads:
-        common = REF + ["--threads", str(t), "--reps", str(a.reps), "--json"]
-        if not a.peer_only:
-            runs["cpp"][str(t)] = last_json(sh([a.cpp] + common), "insightmap-bench-model")
-        runs["pytorch"][str(t)] = last_json(sh(peer + common, env=peer_env(t)), "bagel_peer.py")
-        if t > 1:  # the same variant for both, so neither gets an advantage the other lacks
+    per_round = []  # one {"cpp": {label: result}, "pytorch": {...}} per round
+    for _ in range(a.rounds):
+        rnd = {"cpp": {}, "pytorch": {}}  # label -> result; label = threads or "threads/passive"
+        for t in threads:
+            common = REF + ["--threads", str(t), "--reps", str(a.reps), "--json"]
             if not a.peer_only:
-                runs["cpp"]["%d/passive" % t] = last_json(
-                    sh([a.cpp] + common, env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE")), "insightmap-bench-model")
-            env = dict(peer_env(t), OMP_WAIT_POLICY="PASSIVE")
-            runs["pytorch"]["%d/passive" % t] = last_json(sh(peer + common, env=env), "bagel_peer.py")
-    for impl, rs in runs.items():
-        for label, r in rs.items():
-            missing = [k for k in REQUIRED if not isinstance(r.get(k), (int, float))]
-            if missing:
-                raise RuntimeError("%s (threads %s) printed no numeric %s" % (impl, label, ", ".join(missing)))
+                rnd["cpp"][str(t)] = last_json(sh([a.cpp] + common), "insightmap-bench-model")
+            rnd["pytorch"][str(t)] = last_json(sh(peer + common, env=peer_env(t)), "bagel_peer.py")
+            if t > 1:  # the same variant for both, so neither gets an advantage the other lacks
+                if not a.peer_only:
+                    rnd["cpp"]["%d/passive" % t] = last_json(
+                        sh([a.cpp] + common, env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE")),
+                        "insightmap-bench-model")
+                env = dict(peer_env(t), OMP_WAIT_POLICY="PASSIVE")
+                rnd["pytorch"]["%d/passive" % t] = last_json(sh(peer + common, env=env), "bagel_peer.py")
+        for impl, rs in rnd.items():
+            for label, r in rs.items():
+                missing = [k for k in REQUIRED if not isinstance(r.get(k), (int, float))]
+                if missing:
+                    raise RuntimeError("%s (threads %s) printed no numeric %s" % (impl, label, ", ".join(missing)))
+        per_round.append(rnd)
+
+    def median(xs):
+        xs = sorted(xs)
+        n = len(xs)
+        return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
+
+    # Every numeric field: the median over rounds; "_min" fields: the minimum over rounds.
+    runs = {}
+    for impl in ("cpp", "pytorch"):
+        runs[impl] = {}
+        for label in per_round[0][impl]:
+            rs = [rnd[impl][label] for rnd in per_round]
+            merged = dict(rs[0])
+            for k, v in rs[0].items():
+                if isinstance(v, (int, float)) and not isinstance(v, bool):
+                    vals = [r[k] for r in rs]
+                    merged[k] = min(vals) if k.endswith("_min") else median(vals)
+            runs[impl][label] = merged
 
     def best(impl, key):
         vals = sorted((r[key], label) for label, r in runs[impl].items())
@@ -194,6 +225,12 @@ def main():
                 print("| %s (min over reps) | %.3f (%s) | %.3f (%s) | %.3f | <= 0.5 |" % (
                     key, mins["cpp"][0], mins["cpp"][1], mins["pytorch"][0], mins["pytorch"][1],
                     ratios[key]["ratio_of_minimums"]))
+        # The ratio of each round on its own: how much the figure moves with the machine's load.
+        for key in ("forward_ms", "train_step_ms"):
+            rr = sorted(min(r[key] for r in rnd["cpp"].values()) / min(r[key] for r in rnd["pytorch"].values())
+                        for rnd in per_round)
+            ratios[key]["per_round"] = [round(x, 3) for x in rr]
+            print("| %s, each round | | | %s | <= 0.5 |" % (key, " / ".join("%.3f" % x for x in rr)))
         r = ratios["decode_ms_per_token"]
         print("| decode_ms_per_token | %.4f (%s) | %.4f | - | <= 1.5 ms |" % (r["cpp_best"], r["cpp_threads"],
                                                                           r["pytorch_best"]))
@@ -204,11 +241,11 @@ def main():
         "machine": {"cpu": platform.processor() or open("/proc/cpuinfo").read().split("model name")[1]
                     .split("\n")[0].strip(": "), "nproc": os.cpu_count(),
                     "loadavg_at_end": os.getloadavg()},
-        "config": REF, "reps": a.reps, "threads": threads,
+        "config": REF, "reps": a.reps, "rounds": a.rounds, "threads": threads,
         "blas": {"alternative": alt.get("current"), "peer_kernel": chk_peer["blas"]["corename"],
                  "peer_config": chk_peer["blas"]["config"], "env_kernel": chk_env["blas"]["corename"],
                  "peer_unset": list(PEER_UNSET)},
-        "peer_check": chk_peer, "runs": runs,
+        "peer_check": chk_peer, "runs": runs, "per_round": per_round,
         "ratios": ratios,
     }
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
