@@ -197,8 +197,9 @@ void attention_forward(MatRef o, float* P, const CMatRef& q, const CMatRef& k, c
   std::vector<float> scratch;
   if (!P) scratch.resize(static_cast<size_t>(s.heads) * Tq * Tk);
   float* probs = P ? P : scratch.data();
-  // threads only pay off for real work; tiny decode-sized problems stay on the calling thread
-  const bool par = static_cast<double>(Tq) * Tk * hd * s.heads > 2e5;
+  // threads pay off from a few tens of thousands of multiply-adds (one decoded token over a few
+  // hundred cached keys); tinier problems stay on the calling thread
+  const bool par = static_cast<double>(Tq) * Tk * hd * s.heads > 4e4;
 #pragma omp parallel for schedule(static) if (par)
   for (int j = 0; j < s.heads; ++j) {
     const int g = j / G;
