@@ -53,16 +53,16 @@ auto blk(M& m, const Rows& r) {
 const float* bias(const ParamStore& ps, ParamId id) { return ps.value(id); }
 
 // Runs f(t, rows) for every row run of task list t, one task list per thread (static schedule).
-// t indexes per-task scratch: each task list runs on one thread.
-// One task list runs on the calling thread, outside any region, so that the products inside may
-// still split over the threads (decoding: a product of one row is split by its weight's rows).
+// t indexes per-task scratch: each task list runs on one thread. A single task list runs on the
+// calling thread outside any region, so that the products inside may still split over the threads
+// (decoding: a product of one row is split by its weight's rows).
 template <class F>
 void for_row_tasks(const std::vector<std::vector<Rows>>& tasks, F&& f) {
   if (tasks.size() == 1) {
     for (const Rows& r : tasks[0]) f(0, r);
     return;
   }
-#pragma omp parallel for schedule(static, 1) num_threads(static_cast<int>(tasks.size())) if (tasks.size() > 1)
+#pragma omp parallel for schedule(static, 1) num_threads(static_cast <int>(tasks.size()))
   for (size_t t = 0; t < tasks.size(); ++t)
     for (const Rows& r : tasks[t]) f(static_cast<int>(t), r);
 }
@@ -120,8 +120,8 @@ class WeightGrads {
     work_ += static_cast<double>(dy.cols()) * static_cast<double>(x.cols()) * static_cast<double>(r.n);
   }
   void run() {
-    const int nt = std::max(1, std::min<int>(omp_get_max_threads(),
-                                             static_cast<int>(work_ / vision::detail::kMinGemmWorkPerThread)));
+    const int nt = std::max(
+        1, std::min<int>(omp_get_max_threads(), static_cast<int>(work_ / vision::detail::kMinGemmWorkPerThread)));
 #pragma omp parallel num_threads(nt) if (nt > 1)
     {
       const int t = omp_get_thread_num(), n = omp_get_num_threads();
@@ -171,20 +171,20 @@ void pre_attention(const ParamStore& ps, const detail::PackedWeights& pw, const 
                    const ops::RopeTable& rope) {
   const int hd = c.head_dim(), NH = c.num_attention_heads, NKV = c.num_key_value_heads;
   for_row_tasks(row_tasks(rs, omp_get_max_threads()), [&](int, const Rows& r) {
-      const int e = r.e;
-      ops::rmsnorm_forward(blk(o.a, r), o.rstd1 + r.r0, blk(x, r), ps.value(P.in_norm[e]), c.rms_norm_eps);
-      detail::linear_forward(blk(o.qp, r), blk(o.a, r), ps, P.q_w[e], bias(ps, P.q_b[e]), &pw);
-      detail::linear_forward(blk(o.kp, r), blk(o.a, r), ps, P.k_w[e], bias(ps, P.k_b[e]), &pw);
-      detail::linear_forward(blk(o.v, r), blk(o.a, r), ps, P.v_w[e], bias(ps, P.v_b[e]), &pw);
-      // per-head RMSNorm on the (rows*heads, hd) views
-      Eigen::Map<const Mat> qpv(&o.qp(r.r0, 0), r.n * NH, hd);
-      Eigen::Map<Mat> qv(&o.q(r.r0, 0), r.n * NH, hd);
-      ops::rmsnorm_forward(qv, o.qr + r.r0 * NH, qpv, ps.value(P.q_norm[e]), c.rms_norm_eps);
-      Eigen::Map<const Mat> kpv(&o.kp(r.r0, 0), r.n * NKV, hd);
-      Eigen::Map<Mat> kv(&o.k(r.r0, 0), r.n * NKV, hd);
-      ops::rmsnorm_forward(kv, o.kr + r.r0 * NKV, kpv, ps.value(P.k_norm[e]), c.rms_norm_eps);
-      ops::rope_forward(blk(o.q, r), rope, NH, hd, r.r0);
-      ops::rope_forward(blk(o.k, r), rope, NKV, hd, r.r0);
+    const int e = r.e;
+    ops::rmsnorm_forward(blk(o.a, r), o.rstd1 + r.r0, blk(x, r), ps.value(P.in_norm[e]), c.rms_norm_eps);
+    detail::linear_forward(blk(o.qp, r), blk(o.a, r), ps, P.q_w[e], bias(ps, P.q_b[e]), &pw);
+    detail::linear_forward(blk(o.kp, r), blk(o.a, r), ps, P.k_w[e], bias(ps, P.k_b[e]), &pw);
+    detail::linear_forward(blk(o.v, r), blk(o.a, r), ps, P.v_w[e], bias(ps, P.v_b[e]), &pw);
+    // per-head RMSNorm on the (rows*heads, hd) views
+    Eigen::Map<const Mat> qpv(&o.qp(r.r0, 0), r.n * NH, hd);
+    Eigen::Map<Mat> qv(&o.q(r.r0, 0), r.n * NH, hd);
+    ops::rmsnorm_forward(qv, o.qr + r.r0 * NH, qpv, ps.value(P.q_norm[e]), c.rms_norm_eps);
+    Eigen::Map<const Mat> kpv(&o.kp(r.r0, 0), r.n * NKV, hd);
+    Eigen::Map<Mat> kv(&o.k(r.r0, 0), r.n * NKV, hd);
+    ops::rmsnorm_forward(kv, o.kr + r.r0 * NKV, kpv, ps.value(P.k_norm[e]), c.rms_norm_eps);
+    ops::rope_forward(blk(o.q, r), rope, NH, hd, r.r0);
+    ops::rope_forward(blk(o.k, r), rope, NKV, hd, r.r0);
   });
 }
 
@@ -199,17 +199,17 @@ void post_attention(const ParamStore& ps, const detail::PackedWeights& pw, const
                     const DecoderLayerParams& P, const CMatRef& x, const CMatRef& o, const std::vector<Rows>& rs,
                     PostAttn& s) {
   for_row_tasks(row_tasks(rs, omp_get_max_threads()), [&](int, const Rows& r) {
-      const int e = r.e;
-      auto xm = blk(s.x_mid, r);
-      detail::linear_forward(xm, blk(o, r), ps, P.o_w[e], nullptr, &pw);
-      xm += blk(x, r);
-      ops::rmsnorm_forward(blk(s.b, r), s.rstd2 + r.r0, xm, ps.value(P.post_norm[e]), c.rms_norm_eps);
-      detail::linear_forward(blk(s.g, r), blk(s.b, r), ps, P.gate[e], nullptr, &pw);
-      detail::linear_forward(blk(s.u, r), blk(s.b, r), ps, P.up[e], nullptr, &pw);
-      ops::swiglu_forward(blk(s.m, r), blk(s.g, r), blk(s.u, r));
-      auto out = blk(s.out, r);
-      detail::linear_forward(out, blk(s.m, r), ps, P.down[e], nullptr, &pw);
-      out += xm;
+    const int e = r.e;
+    auto xm = blk(s.x_mid, r);
+    detail::linear_forward(xm, blk(o, r), ps, P.o_w[e], nullptr, &pw);
+    xm += blk(x, r);
+    ops::rmsnorm_forward(blk(s.b, r), s.rstd2 + r.r0, xm, ps.value(P.post_norm[e]), c.rms_norm_eps);
+    detail::linear_forward(blk(s.g, r), blk(s.b, r), ps, P.gate[e], nullptr, &pw);
+    detail::linear_forward(blk(s.u, r), blk(s.b, r), ps, P.up[e], nullptr, &pw);
+    ops::swiglu_forward(blk(s.m, r), blk(s.g, r), blk(s.u, r));
+    auto out = blk(s.out, r);
+    detail::linear_forward(out, blk(s.m, r), ps, P.down[e], nullptr, &pw);
+    out += xm;
   });
 }
 
@@ -452,8 +452,7 @@ Mat MotDecoder::backward(ParamStore& ps, const Mat& dh, DecoderActivations& act)
       Eigen::Map<const Mat> dqv(&dq(r.r0, 0), r.n * NH, hd), dkv(&dk(r.r0, 0), r.n * NKV, hd);
       Eigen::Map<const Mat> qpv(&qp(r.r0, 0), r.n * NH, hd), kpv(&kp(r.r0, 0), r.n * NKV, hd);
       ops::rmsnorm_backward(dqpv, norms.at(t, P.q_norm[e]), dqv, qpv, ps.value(P.q_norm[e]), A.data(S.qr) + r.r0 * NH);
-      ops::rmsnorm_backward(dkpv, norms.at(t, P.k_norm[e]), dkv, kpv, ps.value(P.k_norm[e]),
-                            A.data(S.kr) + r.r0 * NKV);
+      ops::rmsnorm_backward(dkpv, norms.at(t, P.k_norm[e]), dkv, kpv, ps.value(P.k_norm[e]), A.data(S.kr) + r.r0 * NKV);
       vision::detail::serial_gemm(blk(da, r), blk(dqp, r), ps.mat(P.q_w[e]), false);
       vision::detail::serial_gemm(blk(da, r), blk(dkp, r), ps.mat(P.k_w[e]), true);
       vision::detail::serial_gemm(blk(da, r), blk(dv, r), ps.mat(P.v_w[e]), true);

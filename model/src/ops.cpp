@@ -47,8 +47,7 @@ void rmsnorm_forward(MatRef y, float* rstd, const CMatRef& x, const float* w, fl
   }
 }
 
-void rmsnorm_backward(MatRef dx, float* dw, const CMatRef& dy, const CMatRef& x, const float* w,
-                      const float* rstd) {
+void rmsnorm_backward(MatRef dx, float* dw, const CMatRef& dy, const CMatRef& x, const float* w, const float* rstd) {
   const Eigen::Index C = x.cols();
   Eigen::Map<const RowVec> wv(w, C);
   Eigen::Map<RowVec> dwv(dw, C);
@@ -127,7 +126,8 @@ void rope_backward(MatRef dx, const RopeTable& t, int heads, int head_dim, Eigen
 
 void swiglu_forward(MatRef h, const CMatRef& g, const CMatRef& u) {
   if (kernels::use_avx512()) {
-    for (Eigen::Index r = 0; r < h.rows(); ++r) kernels::silu_mul_avx512(h.row(r).data(), g.row(r).data(), u.row(r).data(), h.cols());
+    for (Eigen::Index r = 0; r < h.rows(); ++r)
+      kernels::silu_mul_avx512(h.row(r).data(), g.row(r).data(), u.row(r).data(), h.cols());
     return;
   }
   h = (g.array() / (1.f + (-g.array()).exp())) * u.array();
@@ -186,8 +186,8 @@ void check_mask(const BoolMat& allowed, Eigen::Index Tq, Eigen::Index Tk) {
 
 }  // namespace
 
-void attention_forward(MatRef o, float* P, const CMatRef& q, const CMatRef& k, const CMatRef& v,
-                       const BoolMat& allowed, const AttnShape& s) {
+void attention_forward(MatRef o, float* P, const CMatRef& q, const CMatRef& k, const CMatRef& v, const BoolMat& allowed,
+                       const AttnShape& s) {
   const Eigen::Index Tq = q.rows(), Tk = k.rows();
   check_mask(allowed, Tq, Tk);
   const std::vector<KeySpan> spans = key_spans(allowed);
@@ -230,9 +230,8 @@ void attention_forward(MatRef o, float* P, const CMatRef& q, const CMatRef& k, c
   }
 }
 
-void attention_backward(MatRef dq, MatRef dk, MatRef dv, const CMatRef& dout, const float* P,
-                        const CMatRef& q, const CMatRef& k, const CMatRef& v, const BoolMat& allowed,
-                        const AttnShape& s) {
+void attention_backward(MatRef dq, MatRef dk, MatRef dv, const CMatRef& dout, const float* P, const CMatRef& q,
+                        const CMatRef& k, const CMatRef& v, const BoolMat& allowed, const AttnShape& s) {
   const Eigen::Index Tq = q.rows(), Tk = k.rows();
   check_mask(allowed, Tq, Tk);
   const std::vector<KeySpan> spans = key_spans(allowed);
@@ -258,7 +257,8 @@ void attention_backward(MatRef dq, MatRef dk, MatRef dv, const CMatRef& dout, co
       vision::detail::gemm(dS, dOb, v.block(sp.lo, g * hd, w, hd).transpose(), false);
       // softmax backward: dS = scale * P * (dP - rowsum(P * dP))
       if (kernels::use_avx512()) {
-        for (Eigen::Index r = 0; r < n; ++r) kernels::softmax_backward_avx512(&dS(r, 0), Pj.data() + (sp.r0 + r) * Tk + sp.lo, w, scale);
+        for (Eigen::Index r = 0; r < n; ++r)
+          kernels::softmax_backward_avx512(&dS(r, 0), Pj.data() + (sp.r0 + r) * Tk + sp.lo, w, scale);
       } else {
         const Eigen::VectorXf rs = (Pb.array() * dS.array()).rowwise().sum();
         dS = Pb.array() * (dS.array().colwise() - rs.array());
@@ -282,17 +282,18 @@ void attention_backward(MatRef dq, MatRef dk, MatRef dv, const CMatRef& dout, co
 std::vector<float> cross_entropy_forward(Mat& probs, const CMatRef& logits, const std::vector<int>& labels) {
   const Eigen::Index N = logits.rows(), V = logits.cols();
   if (static_cast<Eigen::Index>(labels.size()) != N)
-    throw std::invalid_argument("cross_entropy: " + std::to_string(labels.size()) + " labels for " +
-                                std::to_string(N) + " rows");
+    throw std::invalid_argument("cross_entropy: " + std::to_string(labels.size()) + " labels for " + std::to_string(N) +
+                                " rows");
   probs.resize(N, V);
   std::vector<float> ce(static_cast<size_t>(N));
   for (Eigen::Index i = 0; i < N; ++i) {
     const int y = labels[static_cast<size_t>(i)];
     if (y < 0 || y >= V)
-      throw std::invalid_argument("cross_entropy: label " + std::to_string(y) + " outside [0, " +
-                                  std::to_string(V) + ")");
+      throw std::invalid_argument("cross_entropy: label " + std::to_string(y) + " outside [0, " + std::to_string(V) +
+                                  ")");
     if (kernels::use_avx512()) {
-      ce[static_cast<size_t>(i)] = kernels::softmax_lse_avx512(probs.row(i).data(), logits.row(i).data(), V) - logits(i, y);
+      ce[static_cast<size_t>(i)] =
+          kernels::softmax_lse_avx512(probs.row(i).data(), logits.row(i).data(), V) - logits(i, y);
       continue;
     }
     const float mx = logits.row(i).maxCoeff();

@@ -9,8 +9,8 @@
 // synchronisation is the region's closing barrier.
 #pragma once
 
-#include <Eigen/Core>
 #include <omp.h>
+#include <Eigen/Core>
 
 #include "sgemm.hpp"
 
@@ -57,8 +57,8 @@ void serial_gemm(Out&& out, const A& a, const B& b, bool accumulate) {
   g.ldc = row_stride(out);
   g.accumulate = accumulate;
   if (a.rows() != g.M || b.cols() != g.N || b.rows() != g.K || (g.M > 1 && g.N > 1 && col_stride(out) != 1))
-    throw std::invalid_argument("gemm: shapes (" + std::to_string(a.rows()) + "x" + std::to_string(a.cols()) +
-                                ") * (" + std::to_string(b.rows()) + "x" + std::to_string(b.cols()) + ") -> (" +
+    throw std::invalid_argument("gemm: shapes (" + std::to_string(a.rows()) + "x" + std::to_string(a.cols()) + ") * (" +
+                                std::to_string(b.rows()) + "x" + std::to_string(b.cols()) + ") -> (" +
                                 std::to_string(g.M) + "x" + std::to_string(g.N) + ") or a non-row-major output");
   if (g.M == 1) g.ldc = g.N;
   kernels::sgemm(g);
@@ -71,10 +71,10 @@ void gemm(Out&& out, const A& a, const B& b, bool accumulate) {
   const double work = static_cast<double>(out.rows()) * static_cast<double>(out.cols()) * static_cast<double>(a.cols());
   // A product of a few rows (decoding) is bound by reading b, not by arithmetic: it is split
   // when b is large enough that each thread streams at least kMinVectorBytesPerThread of it.
-  const double per_thread = out.rows() < kernels::kMinKernelRows
-                                ? static_cast<double>(b.rows()) * static_cast<double>(b.cols()) * sizeof(float) /
-                                      kMinVectorBytesPerThread
-                                : work / kMinGemmWorkPerThread;
+  const double per_thread =
+      out.rows() < kernels::kMinKernelRows
+          ? static_cast<double>(b.rows()) * static_cast<double>(b.cols()) * sizeof(float) / kMinVectorBytesPerThread
+          : work / kMinGemmWorkPerThread;
   const int nt = omp_in_parallel() ? 1 : std::min<int>(omp_get_max_threads(), static_cast<int>(per_thread));
   if (nt <= 1) {
     serial_gemm(out, a, b, accumulate);

@@ -36,7 +36,8 @@ void expect_grad(Mat& x, const Mat& analytic, const std::function<double()>& los
     const double fd = (lp - lm) / (2 * kH);
     const double err = std::abs(fd - analytic.data()[i]);
     worst = std::max(worst, err);
-    ASSERT_LE(err, kAbs + kRel * scale) << what << " entry " << i << ": analytic " << analytic.data()[i] << " fd " << fd;
+    ASSERT_LE(err, kAbs + kRel * scale) << what << " entry " << i << ": analytic " << analytic.data()[i] << " fd "
+                                        << fd;
   }
   SUCCEED() << what << " worst " << worst;
 }
