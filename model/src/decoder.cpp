@@ -62,7 +62,7 @@ void for_row_tasks(const std::vector<std::vector<Rows>>& tasks, F&& f) {
     for (const Rows& r : tasks[0]) f(0, r);
     return;
   }
-#pragma omp parallel for schedule(static, 1) num_threads(static_cast <int>(tasks.size()))
+#pragma omp parallel for schedule(static, 1) num_threads(static_cast<int>(tasks.size()))
   for (size_t t = 0; t < tasks.size(); ++t)
     for (const Rows& r : tasks[t]) f(static_cast<int>(t), r);
 }
