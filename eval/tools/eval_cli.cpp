@@ -34,6 +34,10 @@ int main(int argc, char** argv) {
   app.add_option("--task-config", task_config, "TaskConfig JSON for the checkpoint (default: trainer_state.json's, else defaults)");
   app.add_option("--max-steps", cfg.max_low_steps, "low-level step limit per episode (VLN-CE: 500)")->check(CLI::PositiveNumber);
   app.add_option("--mfa-scenes", cfg.mfa_scenes, "train scenes whose answers give the MFA baseline")->check(CLI::PositiveNumber);
+  std::string decode_weights = "f32";
+  app.add_option("--decode-weights", decode_weights,
+                 "f32 | bf16: weights the checkpoint's decoding reads (bf16: ~2x faster per token, outputs within "
+                 "bfloat16 precision of f32's)");
   CLI11_PARSE(app, argc, argv);
   try {
     cfg.split = split;
@@ -45,6 +49,7 @@ int main(int argc, char** argv) {
     std::unique_ptr<ie::LoadedModel> model;
     if (!checkpoint.empty()) {
       model = std::make_unique<ie::LoadedModel>(checkpoint, task_config);
+      model->bagel.set_decode_weights(insightmap::model::parse_decode_weights(decode_weights));
       const auto applied = ie::apply_checkpoint_settings(*model, cfg);
       std::cerr << "checkpoint " << checkpoint << ": map variant " << insightmap::tasks::map_variant_name(model->task.map_variant)
                 << ", " << applied.size() << " corpus settings from corpus.json\n";

@@ -168,14 +168,14 @@ struct PreAttn {
 
 void pre_attention(const ParamStore& ps, const detail::PackedWeights& pw, const LlmConfig& c,
                    const DecoderLayerParams& P, const CMatRef& x, const std::vector<Rows>& rs, PreAttn& o,
-                   const ops::RopeTable& rope) {
+                   const ops::RopeTable& rope, bool decoding = false) {
   const int hd = c.head_dim(), NH = c.num_attention_heads, NKV = c.num_key_value_heads;
   for_row_tasks(row_tasks(rs, omp_get_max_threads()), [&](int, const Rows& r) {
     const int e = r.e;
     ops::rmsnorm_forward(blk(o.a, r), o.rstd1 + r.r0, blk(x, r), ps.value(P.in_norm[e]), c.rms_norm_eps);
-    detail::linear_forward(blk(o.qp, r), blk(o.a, r), ps, P.q_w[e], bias(ps, P.q_b[e]), &pw);
-    detail::linear_forward(blk(o.kp, r), blk(o.a, r), ps, P.k_w[e], bias(ps, P.k_b[e]), &pw);
-    detail::linear_forward(blk(o.v, r), blk(o.a, r), ps, P.v_w[e], bias(ps, P.v_b[e]), &pw);
+    detail::linear_forward(blk(o.qp, r), blk(o.a, r), ps, P.q_w[e], bias(ps, P.q_b[e]), &pw, decoding);
+    detail::linear_forward(blk(o.kp, r), blk(o.a, r), ps, P.k_w[e], bias(ps, P.k_b[e]), &pw, decoding);
+    detail::linear_forward(blk(o.v, r), blk(o.a, r), ps, P.v_w[e], bias(ps, P.v_b[e]), &pw, decoding);
     // per-head RMSNorm on the (rows*heads, hd) views
     Eigen::Map<const Mat> qpv(&o.qp(r.r0, 0), r.n * NH, hd);
     Eigen::Map<Mat> qv(&o.q(r.r0, 0), r.n * NH, hd);
@@ -197,18 +197,18 @@ struct PostAttn {
 
 void post_attention(const ParamStore& ps, const detail::PackedWeights& pw, const LlmConfig& c,
                     const DecoderLayerParams& P, const CMatRef& x, const CMatRef& o, const std::vector<Rows>& rs,
-                    PostAttn& s) {
+                    PostAttn& s, bool decoding = false) {
   for_row_tasks(row_tasks(rs, omp_get_max_threads()), [&](int, const Rows& r) {
     const int e = r.e;
     auto xm = blk(s.x_mid, r);
-    detail::linear_forward(xm, blk(o, r), ps, P.o_w[e], nullptr, &pw);
+    detail::linear_forward(xm, blk(o, r), ps, P.o_w[e], nullptr, &pw, decoding);
     xm += blk(x, r);
     ops::rmsnorm_forward(blk(s.b, r), s.rstd2 + r.r0, xm, ps.value(P.post_norm[e]), c.rms_norm_eps);
-    detail::linear_forward(blk(s.g, r), blk(s.b, r), ps, P.gate[e], nullptr, &pw);
-    detail::linear_forward(blk(s.u, r), blk(s.b, r), ps, P.up[e], nullptr, &pw);
+    detail::linear_forward(blk(s.g, r), blk(s.b, r), ps, P.gate[e], nullptr, &pw, decoding);
+    detail::linear_forward(blk(s.u, r), blk(s.b, r), ps, P.up[e], nullptr, &pw, decoding);
     ops::swiglu_forward(blk(s.m, r), blk(s.g, r), blk(s.u, r));
     auto out = blk(s.out, r);
-    detail::linear_forward(out, blk(s.m, r), ps, P.down[e], nullptr, &pw);
+    detail::linear_forward(out, blk(s.m, r), ps, P.down[e], nullptr, &pw, decoding);
     out += xm;
   });
 }
@@ -266,6 +266,7 @@ void MotDecoder::declare(ParamStore& ps, const LlmConfig& c) {
     for (int e = 0; e < 2; ++e)
       for (ParamId id : {P.q_w[e], P.k_w[e], P.v_w[e], P.o_w[e], P.gate[e], P.up[e], P.down[e]})
         linear_weights_.push_back(id);
+  prepared_ = linear_weights_;
   final_norm[kUnd] = ps.declare(std::string(kPrefix) + "norm.weight", {H}, !c.freeze_und);
   final_norm[kGen] = ps.declare(std::string(kPrefix) + "norm_moe_gen.weight", {H}, true);
 }
@@ -326,8 +327,36 @@ MotDecoder::PackSlot& MotDecoder::PackSlot::operator=(const PackSlot&) {
 MotDecoder::PackSlot::~PackSlot() = default;
 
 const detail::PackedWeights& MotDecoder::packed(const ParamStore& ps) const {
-  packs_.get().refresh(ps, linear_weights_);
+  packs_.get().refresh(ps, prepared_, bf16_ids_);
   return packs_.get();
+}
+
+const char* decode_weights_name(DecodeWeights w) { return w == DecodeWeights::bf16 ? "bf16" : "f32"; }
+
+DecodeWeights parse_decode_weights(const std::string& s) {
+  if (s == "f32") return DecodeWeights::f32;
+  if (s == "bf16") return DecodeWeights::bf16;
+  throw std::invalid_argument("decode weights '" + s + "'; valid: f32, bf16");
+}
+
+void MotDecoder::set_decode_weights(DecodeWeights w, std::vector<ParamId> extra) {
+  decode_weights_ = w;
+  prepared_ = linear_weights_;
+  for (ParamId id : extra)
+    if (std::find(prepared_.begin(), prepared_.end(), id) == prepared_.end()) prepared_.push_back(id);
+  bf16_ids_.clear();
+  if (w != DecodeWeights::bf16) return;
+  // Decoding runs the und branch alone: its weights and the extra ones get copies.
+  for (const auto& P : layers)
+    for (ParamId id : {P.q_w[kUnd], P.k_w[kUnd], P.v_w[kUnd], P.o_w[kUnd], P.gate[kUnd], P.up[kUnd], P.down[kUnd]})
+      bf16_ids_.push_back(id);
+  bf16_ids_.insert(bf16_ids_.end(), extra.begin(), extra.end());
+}
+
+void MotDecoder::project(MatRef y, const CMatRef& x, const ParamStore& ps, ParamId w, const float* b,
+                         bool decoding) const {
+  const detail::PackedWeights& pw = packed(ps);
+  detail::linear_forward(y, x, ps, w, b, &pw, decoding);
 }
 
 int64_t MotDecoder::weight_packs() const { return packs_.get().packs(); }
@@ -547,12 +576,11 @@ Mat MotDecoder::forward_decode_batch(const ParamStore& ps, const Mat& x, const s
   Mat xm(B, H), b(B, H), g(B, I), u(B, I), m(B, I);
   std::vector<float> r1(static_cast<size_t>(B)), qr(static_cast<size_t>(B * NH)), kr(static_cast<size_t>(B * NKV)),
       r2(static_cast<size_t>(B));
-  const int G = NH / NKV;
-  const float scale = 1.f / std::sqrt(static_cast<float>(hd));
+  const ops::AttnShape shape{NH, NKV, hd};
   for (int l = 0; l < c.num_hidden_layers; ++l) {
     const auto& P = layers[static_cast<size_t>(l)];
     PreAttn pre{a, qp, kp, q, k, v, r1.data(), qr.data(), kr.data()};
-    pre_attention(ps, pw, c, P, cur, rs, pre, rope);
+    pre_attention(ps, pw, c, P, cur, rs, pre, rope, /*decoding=*/true);
     for (Eigen::Index bi = 0; bi < B; ++bi) {
       KvCache& kc = *caches[static_cast<size_t>(bi)];
       Mat& K = kc.k[static_cast<size_t>(l)];
@@ -560,18 +588,13 @@ Mat MotDecoder::forward_decode_batch(const ParamStore& ps, const Mat& x, const s
       const Eigen::Index Tk = kc.len + 1;
       K.row(kc.len) = k.row(bi);
       V.row(kc.len) = v.row(bi);
-      // one query row per head: scores (Tk) = K_g q_j, softmax, o_j = V_g^T p (every key allowed)
-      for (int j = 0; j < NH; ++j) {
-        const int gi = j / G;
-        Eigen::VectorXf s = K.topRows(Tk).middleCols(gi * hd, hd) * (q.row(bi).segment(j * hd, hd).transpose() * scale);
-        const float mx = s.maxCoeff();
-        s = (s.array() - mx).exp();
-        s /= s.sum();
-        o.row(bi).segment(j * hd, hd).noalias() = s.transpose() * V.topRows(Tk).middleCols(gi * hd, hd);
-      }
+      // one query row against this cache only (every key allowed)
+      const BoolMat all = BoolMat::Ones(1, Tk);
+      ops::attention_forward(o.middleRows(bi, 1), nullptr, q.middleRows(bi, 1), K.topRows(Tk), V.topRows(Tk), all,
+                             shape);
     }
     PostAttn post{xm, b, g, u, m, nxt, r2.data()};
-    post_attention(ps, pw, c, P, cur, o, rs, post);
+    post_attention(ps, pw, c, P, cur, o, rs, post, /*decoding=*/true);
     cur.swap(nxt);
   }
   for (auto* kc : caches) kc->len += 1;

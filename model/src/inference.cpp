@@ -23,9 +23,10 @@ std::vector<int> wrap_text(const Bagel& m, const std::vector<int>& ids) {
 
 namespace {
 
-Mat logits_of(const Bagel& m, const Mat& h) {
+// lm_head(h); `decoding`: from the copy of lm_head decoding reads (Bagel::set_decode_weights).
+Mat logits_of(const Bagel& m, const Mat& h, bool decoding = false) {
   Mat lg(h.rows(), m.cfg.llm.vocab_size);
-  ops::linear_forward(lg, h, m.params.mat(m.lm_head), nullptr);
+  m.decoder.project(lg, h, m.params, m.lm_head, nullptr, decoding);
   return lg;
 }
 
@@ -187,14 +188,7 @@ void prefill_vae(const Bagel& m, KvCache& c, const Mat& x0, int gh, int gw) {
   prefill_packed(m, c, {PrefillPiece::vae(x0, gh, gw)});
 }
 
-RowVec decode_step(const Bagel& m, KvCache& c, int token) {
-  Mat x(1, m.cfg.llm.hidden_size);
-  x.row(0) = m.embed(token);
-  const BoolMat one = BoolMat::Ones(1, 1);
-  const Mat h = m.decoder.forward_cached(m.params, x, 1, {0}, {c.rope}, one, c, true);
-  c.rope += 1;
-  return logits_of(m, h).row(0);
-}
+RowVec decode_step(const Bagel& m, KvCache& c, int token) { return decode_step_batch(m, {&c}, {token}).row(0); }
 
 Mat decode_step_batch(const Bagel& m, const std::vector<KvCache*>& caches, const std::vector<int>& tokens) {
   const Eigen::Index B = static_cast<Eigen::Index>(tokens.size());
@@ -212,7 +206,7 @@ Mat decode_step_batch(const Bagel& m, const std::vector<KvCache*>& caches, const
   }
   const Mat h = m.decoder.forward_decode_batch(m.params, x, pos, caches);
   for (auto* c : caches) c->rope += 1;
-  return logits_of(m, h);
+  return logits_of(m, h, /*decoding=*/true);
 }
 
 int sample_token(const RowVec& logits, const SamplingOptions& opt, std::mt19937_64& rng) {

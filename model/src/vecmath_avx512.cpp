@@ -1,6 +1,10 @@
 // AVX-512 element-wise kernels (declared in vecmath_kernel.hpp); compiled for AVX-512 alone, with the
 // same rules as sgemm_avx512.cpp: no standard-library header, nothing inline with external linkage.
+// GCC 12's _mm512_undefined_ps (used by the lane shuffles) reads a variable initialised with itself.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"
 #include <immintrin.h>
+#pragma GCC diagnostic pop
 
 #include "vecmath_kernel.hpp"
 
@@ -139,6 +143,81 @@ void adamw_avx512(float* p, float* m, float* v, const float* g, int64_t n, float
     _mm512_mask_storeu_ps(m + j, in, mv);
     _mm512_mask_storeu_ps(v + j, in, vv);
     _mm512_mask_storeu_ps(p + j, in, pv);
+  }
+}
+
+namespace {
+
+// 16 bfloat16 values widened to float32 (exact: a bfloat16 is the upper half of a float32).
+inline __m512 widen_bf16(const uint16_t* p, __mmask16 in) {
+  const __m256i h = _mm256_maskz_loadu_epi16(in, p);
+  return _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(h), 16));
+}
+
+// The four sums of all lanes of a, b, c and d, in that order.
+inline __m128 sum4(__m512 a, __m512 b, __m512 c, __m512 d) {
+  // 128-bit quarters: ab = [a0+a2, a1+a3, b0+b2, b1+b3], cd likewise, then s = [a, b, c, d] partials
+  const __m512 ab = _mm512_add_ps(_mm512_shuffle_f32x4(a, b, 0x44), _mm512_shuffle_f32x4(a, b, 0xEE));
+  const __m512 cd = _mm512_add_ps(_mm512_shuffle_f32x4(c, d, 0x44), _mm512_shuffle_f32x4(c, d, 0xEE));
+  __m512 s = _mm512_add_ps(_mm512_shuffle_f32x4(ab, cd, 0x88), _mm512_shuffle_f32x4(ab, cd, 0xDD));
+  s = _mm512_add_ps(s, _mm512_shuffle_ps(s, s, _MM_SHUFFLE(2, 3, 0, 1)));
+  s = _mm512_add_ps(s, _mm512_shuffle_ps(s, s, _MM_SHUFFLE(1, 0, 3, 2)));
+  const __m512i first = _mm512_setr_epi32(0, 4, 8, 12, 0, 4, 8, 12, 0, 4, 8, 12, 0, 4, 8, 12);
+  return _mm512_castps512_ps128(_mm512_permutexvar_ps(first, s));
+}
+
+// MR rows of x against NC consecutive weight rows starting at row j.
+template <int MR, int NC>
+inline void gemv_bf16_tile(float* y, int64_t ldy, const float* x, int64_t ldx, const uint16_t* w, int64_t k,
+                           int64_t j) {
+  __m512 acc[MR][NC];
+  for (int r = 0; r < MR; ++r)
+    for (int c = 0; c < NC; ++c) acc[r][c] = _mm512_setzero_ps();
+  for (int64_t p = 0; p < k; p += 16) {
+    const __mmask16 in = lanes(k - p);
+    __m512 wv[NC];
+    for (int c = 0; c < NC; ++c) wv[c] = widen_bf16(w + (j + c) * k + p, in);
+    for (int r = 0; r < MR; ++r) {
+      const __m512 xv = _mm512_maskz_loadu_ps(in, x + r * ldx + p);
+      for (int c = 0; c < NC; ++c) acc[r][c] = _mm512_fmadd_ps(xv, wv[c], acc[r][c]);
+    }
+  }
+  for (int r = 0; r < MR; ++r) {
+    if constexpr (NC == 4) {
+      _mm_storeu_ps(y + r * ldy + j, sum4(acc[r][0], acc[r][1], acc[r][2], acc[r][3]));
+    } else {
+      for (int c = 0; c < NC; ++c) {
+        alignas(64) float t[16];
+        _mm512_store_ps(t, acc[r][c]);
+        float v = 0;
+        for (float e : t) v += e;
+        y[r * ldy + j + c] = v;
+      }
+    }
+  }
+}
+
+template <int MR>
+inline void gemv_bf16_rows(float* y, int64_t ldy, const float* x, int64_t ldx, const uint16_t* w, int64_t k,
+                           int64_t j0, int64_t j1) {
+  int64_t j = j0;
+  for (; j + 4 <= j1; j += 4) gemv_bf16_tile<MR, 4>(y, ldy, x, ldx, w, k, j);
+  for (; j < j1; ++j) gemv_bf16_tile<MR, 1>(y, ldy, x, ldx, w, k, j);
+}
+
+}  // namespace
+
+void gemv_bf16_avx512(float* y, int64_t ldy, const float* x, int64_t ldx, int64_t m, const uint16_t* w, int64_t k,
+                      int64_t j0, int64_t j1) {
+  for (int64_t r = 0; r < m; r += 3) {
+    float* yr = y + r * ldy;
+    const float* xr = x + r * ldx;
+    if (m - r >= 3)
+      gemv_bf16_rows<3>(yr, ldy, xr, ldx, w, k, j0, j1);
+    else if (m - r == 2)
+      gemv_bf16_rows<2>(yr, ldy, xr, ldx, w, k, j0, j1);
+    else
+      gemv_bf16_rows<1>(yr, ldy, xr, ldx, w, k, j0, j1);
   }
 }
 

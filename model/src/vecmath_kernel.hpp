@@ -21,6 +21,11 @@ void silu_mul_backward_avx512(float* dg, float* du, const float* dh, const float
 void softmax_backward_avx512(float* d, const float* p, int64_t n, float scale);
 // One AdamW update of n elements, in the order of AdamW::step's portable path:
 // m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2;  p = p keep - step m / (sqrt(v) / bc2_sqrt + eps).
+// y[r * ldy + j] = sum_p x[r * ldx + p] * w[j * k + p] for r < m and j in [j0, j1): a product of a
+// few rows with a weight stored as bfloat16 (the upper 16 bits of a float32), widened exactly to
+// float32 and accumulated in float32. Rows of y in that range are overwritten.
+void gemv_bf16_avx512(float* y, int64_t ldy, const float* x, int64_t ldx, int64_t m, const uint16_t* w, int64_t k,
+                      int64_t j0, int64_t j1);
 void adamw_avx512(float* p, float* m, float* v, const float* g, int64_t n, float b1, float b2, float step,
                   float bc2_sqrt, float eps, float keep);
 

@@ -158,6 +158,21 @@ int main(int argc, char** argv) {
       cache.truncate(len, rope);
       decode_step(m, cache, 5);
     });
+    // the same with bfloat16 decode weights (DecodeWeights), and how far its logits are from f32's
+    cache.truncate(len, rope);
+    const RowVec ref = decode_step(m, cache, 5);
+    m.set_decode_weights(DecodeWeights::bf16);
+    cache.truncate(len, rope);
+    const RowVec low = decode_step(m, cache, 5);
+    const Stats dec16 = time_ms(std::max(warmup, 3), decode_reps, [&] {
+      cache.truncate(len, rope);
+      decode_step(m, cache, 5);
+    });
+    m.set_decode_weights(DecodeWeights::f32);
+    Eigen::Index top_ref = 0, top_low = 0;
+    ref.maxCoeff(&top_ref);
+    low.maxCoeff(&top_low);
+    const double bf16_err = (low - ref).cwiseAbs().maxCoeff() / std::max(1e-30f, ref.cwiseAbs().maxCoeff());
     // FLOPs of the training forward: 2 per multiply-add of every GEMM
     const double T = tokens, H = hidden, hd = hidden / heads, QD = heads * hd, KD = kv_heads * hd;
     const double per_layer = 2 * T * (H * QD + 2 * H * KD + QD * H + 3 * H * inter) + 2 * 2 * T * T * hd * heads;
@@ -181,6 +196,10 @@ int main(int argc, char** argv) {
         {"decode_ms_per_token", dec.median},
         {"decode_ms_min", dec.min},
         {"decode_ms_max", dec.max},
+        {"decode_bf16_ms_per_token", dec16.median},
+        {"decode_bf16_ms_min", dec16.min},
+        {"decode_bf16_logit_rel_err", bf16_err},
+        {"decode_bf16_same_argmax", top_ref == top_low},
         {"gflops", fwd_flops / (fwd.median * 1e6)},
         {"train_gflops", 3 * fwd_flops / (step.median * 1e6)},
         {"peak_rss_mb", static_cast<double>(ru.ru_maxrss) / 1024.0},
@@ -206,6 +225,8 @@ int main(int argc, char** argv) {
       std::printf("train step   %9.2f ms (min %.2f, max %.2f)  %.1f GFLOP/s\n", step.median, step.min, step.max,
                   out["train_gflops"].get<double>());
       std::printf("decode       %9.3f ms/token with a %d-token cache\n", dec.median, tokens);
+      std::printf("decode bf16  %9.3f ms/token (bf16 weights; logits within %.1e of f32's, relative)\n", dec16.median,
+                  bf16_err);
       std::printf("peak RSS     %9.1f MB\n", out["peak_rss_mb"].get<double>());
     }
     return 0;

@@ -128,6 +128,7 @@ class BagelEngine final : public Engine {
         model_(load_model(dir)), tokenizer_(im::Tokenizer::load(require_file(dir, "tokenizer.json"))),
         vae_(model_.cfg.vae) {
     vae_.load(require_file(dir, "ae.safetensors"));
+    model_.set_decode_weights(im::parse_decode_weights(o.decode_weights));
     it::TaskConfig base;
     const fs::path d(dir);
     try {

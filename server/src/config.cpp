@@ -44,6 +44,8 @@ void ServerConfig::validate() const {
   if (default_deadline_ms < 1) throw std::invalid_argument("default_deadline_ms must be >= 1");
   if (max_image_px < 16) throw std::invalid_argument("max_image_px must be >= 16");
   if (exit_after_idle_s < 0) throw std::invalid_argument("exit_after_idle_s must be >= 0");
+  if (decode_weights != "f32" && decode_weights != "bf16")
+    throw std::invalid_argument("decode_weights '" + decode_weights + "'; valid: f32, bf16");
   scheduler.validate();
   session.validate();
   scene.validate();
@@ -61,6 +63,7 @@ nlohmann::json ServerConfig::to_json() const {
           {"max_requests", max_requests},
           {"exit_after_idle_s", exit_after_idle_s},
           {"log_level", log_level},
+          {"decode_weights", decode_weights},
           {"scheduler",
            {{"max_queue", scheduler.max_queue},
             {"max_active", scheduler.max_active},
@@ -97,7 +100,8 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   ServerConfig c;
   reject_unknown(j,
                  {"checkpoint", "random_init", "domain", "qos", "metrics_port", "endpoint_threads", "default_deadline_ms",
-                  "max_image_px", "max_requests", "exit_after_idle_s", "log_level", "scheduler", "session", "scene"},
+                  "max_image_px", "max_requests", "exit_after_idle_s", "log_level", "decode_weights", "scheduler", "session",
+                  "scene"},
                  "");
   take(j, "checkpoint", c.checkpoint, "");
   take(j, "random_init", c.random_init, "");
@@ -110,6 +114,7 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   take(j, "max_requests", c.max_requests, "");
   take(j, "exit_after_idle_s", c.exit_after_idle_s, "");
   take(j, "log_level", c.log_level, "");
+  take(j, "decode_weights", c.decode_weights, "");
   if (j.contains("scheduler")) {
     const auto& s = j.at("scheduler");
     reject_unknown(s, {"max_queue", "max_active", "token_budget", "max_new_tokens", "prefix_cache", "prefix_cache_entries",

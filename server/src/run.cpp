@@ -29,7 +29,7 @@ extern "C" void on_signal(int sig) {
 int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::string& engine_description) {
   CLI::App app{"insightmapd: serves the InsightMap model over DDS (navigation, QA, grounding, imagine).\n"
                "Engine: " + engine_description};
-  std::string config_path, checkpoint, random_init, qos, log_level;
+  std::string config_path, checkpoint, random_init, qos, log_level, decode_weights;
   int domain = -1, metrics_port = -2, max_queue = -1, max_active = -1, token_budget = -1, deadline_ms = -1;
   std::uint64_t requests = 0;
   double exit_after_idle = -1;
@@ -50,6 +50,9 @@ int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::str
   app.add_option("--requests", requests, "bounded mode: drain and exit 0 after this many replies (0 = unbounded)");
   app.add_option("--exit-after-idle", exit_after_idle, "bounded mode: drain and exit 0 after S seconds without requests");
   app.add_option("--log-level", log_level, "debug | info | warn | error");
+  app.add_option("--decode-weights", decode_weights,
+                 "f32 | bf16: weights decoding reads (bf16: half the bytes, ~2x faster per token, outputs within "
+                 "bfloat16 precision of f32's)");
   app.add_flag("--print-config", print_config, "print the effective config as JSON and exit");
   try {
     app.parse(argc, argv);
@@ -73,6 +76,7 @@ int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::str
     if (requests) config.max_requests = requests;
     if (exit_after_idle >= 0) config.exit_after_idle_s = exit_after_idle;
     if (!log_level.empty()) config.log_level = log_level;
+    if (!decode_weights.empty()) config.decode_weights = decode_weights;
     config.validate();
     set_log_level(config.log_level);
     const auto changed = apply_checkpoint_corpus(config);

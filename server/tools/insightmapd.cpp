@@ -15,7 +15,9 @@ int main(int argc, char** argv) {
       write_random_checkpoint(config.random_init, checkpoint);
       log_event("info", "random_checkpoint", {{"checkpoint", checkpoint}, {"model_config", config.random_init}});
     }
-    return make_bagel_engine(checkpoint);
+    BagelEngineOptions options;
+    options.decode_weights = config.decode_weights;
+    return make_bagel_engine(checkpoint, options);
   };
   return run_insightmapd(argc, argv, factory, "BAGEL (model/ + tasks/ layouts, prefix KV cache, batched decode)");
 }

@@ -4,14 +4,16 @@
 // products go to OpenBLAS through the same adapter and the AVX-512-only cases skip.
 #include "sgemm.hpp"
 #include "insightmap/model/adamw.hpp"
+#include "packed_weights.hpp"
 #include "insightmap/model/param_store.hpp"
 #include "vecmath_kernel.hpp"
 
 #include <gtest/gtest.h>
+#include <omp.h>
 
 #include <algorithm>
-
 #include <cmath>
+#include <cstring>
 #include <random>
 #include <string>
 #include <vector>
@@ -259,4 +261,63 @@ TEST(AdamWStep, MatchesADoubleReferenceOnEitherPath) {
     }
   }
   for (size_t k = 0; k < 5; ++k) EXPECT_EQ(cps.value(f)[k], start[cps.info(f).offset + k]) << "frozen moved";
+}
+
+// Products of 1-3 rows through bfloat16 weight copies (packed_weights.hpp), on whichever path this
+// machine runs: exact against a double reference over the *rounded* weights (each rounded to
+// nearest even, so within 2^-8 of the float32 one, relative), for output counts that are not multiples of the
+// kernel's 4-column tile and inner sizes that are not multiples of 16, with and without bias, on one
+// thread and split over two.
+TEST(Bf16Weights, FewRowProductsMatchADoubleReferenceOverTheRoundedWeights) {
+  using insightmap::model::Mat;
+  using insightmap::model::ParamStore;
+  namespace detail = insightmap::model::detail;
+  for (const auto& [n, k] : std::vector<std::pair<int64_t, int64_t>>{{1, 1}, {7, 5}, {37, 300}, {130, 33}, {1030, 257}}) {
+    ParamStore ps;
+    const auto w = ps.declare("w", {n, k});
+    const auto b = ps.declare("b", {n});
+    ps.finalize();
+    std::mt19937 rng(static_cast<unsigned>(n * 1000 + k));
+    const std::vector<float> wv = randoms(static_cast<size_t>(n * k), 1.f, rng), bv = randoms(static_cast<size_t>(n), 1.f, rng);
+    std::copy(wv.begin(), wv.end(), ps.value(w));
+    std::copy(bv.begin(), bv.end(), ps.value(b));
+    detail::PackedWeights pw;
+    pw.refresh(ps, {w}, {w});
+    const uint16_t* h = pw.find_bf16(w);
+    ASSERT_NE(h, nullptr);
+    for (int64_t i = 0; i < n * k; ++i) {
+      uint32_t u = static_cast<uint32_t>(h[i]) << 16;
+      float r;
+      std::memcpy(&r, &u, sizeof r);
+      ASSERT_LE(std::abs(r - wv[static_cast<size_t>(i)]), std::ldexp(std::abs(wv[static_cast<size_t>(i)]), -8))
+          << "weight " << i << " is not rounded to nearest";
+    }
+    for (int threads : {1, 2})
+      for (int64_t m = 1; m <= 3; ++m)
+        for (bool with_bias : {false, true}) {
+          Mat x(m, k), y(m, n);
+          const std::vector<float> xv = randoms(static_cast<size_t>(m * k), 1.f, rng);
+          std::copy(xv.begin(), xv.end(), x.data());
+          omp_set_num_threads(threads);
+          detail::linear_forward(y, x, ps, w, with_bias ? ps.value(b) : nullptr, &pw, /*bf16=*/true);
+          for (int64_t r = 0; r < m; ++r)
+            for (int64_t j = 0; j < n; ++j) {
+              double ref = with_bias ? bv[static_cast<size_t>(j)] : 0.0, mag = std::abs(ref);
+              for (int64_t p = 0; p < k; ++p) {
+                uint32_t u = static_cast<uint32_t>(h[j * k + p]) << 16;
+                float wr;
+                std::memcpy(&wr, &u, sizeof wr);
+                ref += static_cast<double>(x(r, p)) * wr;
+                mag += std::abs(static_cast<double>(x(r, p)) * wr);
+              }
+              ASSERT_NEAR(y(r, j), ref, 1e-6 * mag + 1e-6)
+                  << "n " << n << " k " << k << " m " << m << " row " << r << " col " << j << " threads " << threads;
+            }
+        }
+    omp_set_num_threads(2);
+    // without a copy the same call reads the float32 weight
+    detail::PackedWeights plain;
+    plain.refresh(ps, {w}, {});
+    EXPECT_EQ(plain.find_bf16(w), nullptr);
+  }
 }

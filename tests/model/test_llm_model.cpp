@@ -375,3 +375,44 @@ TEST(LlmModel, EulerGenerationWithTextCfg) {
   }
   EXPECT_EQ(cond.len, 7) << "generation must not extend the context";
 }
+
+// Decoding through bfloat16 weight copies (DecodeWeights::bf16): logits within the precision of
+// bfloat16 of the float32 ones (each weight within 2^-8 relative; the logit error stays within 1 %
+// of the largest logit here), the same greedy tokens where the float32 winner leads clearly, the
+// prefill untouched (it reads float32), and switching back restores the float32 logits exactly.
+TEST(LlmModel, Bf16DecodeWeightsStayWithinTheirPrecisionAndSwitchBackExactly) {
+  Bagel m = tiny_model();
+  KvCache scene = make_cache(m);
+  const Mat pre32 = prefill_text(m, scene, wrap_text(m, {1, 2, 3, 4}));
+  KvCache a = scene;
+  const RowVec f32 = decode_step(m, a, 5);
+  m.set_decode_weights(DecodeWeights::bf16);
+  EXPECT_EQ(m.decoder.decode_weights(), DecodeWeights::bf16);
+  KvCache pre16_cache = make_cache(m);
+  const Mat pre16 = prefill_text(m, pre16_cache, wrap_text(m, {1, 2, 3, 4}));
+  EXPECT_LE((pre16 - pre32).cwiseAbs().maxCoeff(), 1e-5f) << "a 6-token prefill reads the float32 weights";
+  KvCache b = scene;
+  const RowVec bf16 = decode_step(m, b, 5);
+  const float err = (bf16 - f32).cwiseAbs().maxCoeff(), top = f32.cwiseAbs().maxCoeff();
+  EXPECT_GT(err, 0.f) << "the bf16 copies were not used";
+  EXPECT_LE(err, 1e-2f * top);
+  RowVec sorted = f32;
+  std::sort(sorted.data(), sorted.data() + sorted.size(), std::greater<float>());
+  Eigen::Index i32, i16;
+  f32.maxCoeff(&i32);
+  bf16.maxCoeff(&i16);
+  if (sorted[0] - sorted[1] > 2 * err) {
+    EXPECT_EQ(i16, i32);
+  }
+  m.set_decode_weights(DecodeWeights::f32);
+  KvCache c = scene;
+  EXPECT_LE((decode_step(m, c, 5) - f32).cwiseAbs().maxCoeff(), 0.f);
+  EXPECT_EQ(parse_decode_weights("bf16"), DecodeWeights::bf16);
+  EXPECT_STREQ(decode_weights_name(DecodeWeights::f32), "f32");
+  try {
+    parse_decode_weights("fp8");
+    FAIL() << "fp8 accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("'fp8'"), std::string::npos) << e.what();
+  }
+}

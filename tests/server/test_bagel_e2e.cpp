@@ -162,9 +162,11 @@ TEST(BagelE2E, NavigationEpisodeWithTheRealModel) {
   EXPECT_EQ(server.stop(SIGTERM), 0);
 }
 
+// Served with bfloat16 decode weights (--decode-weights bf16, the fast decoding mode): the same
+// guarantees as float32.
 TEST(BagelE2E, QaAndGroundingWithAndWithoutProposals) {
   const int domain = 119;
-  ServerProcess server(INSIGHTMAPD_BINARY, args(domain));
+  ServerProcess server(INSIGHTMAPD_BINARY, args(domain, {"--decode-weights", "bf16"}));
   TestClient c(domain, "bagel-qa");
   wait_ready(c, 90s, &server);
   const int views = 10;

@@ -394,6 +394,16 @@ TEST(ServerConfig, DefaultFileLoadsAndUnknownKeysAreErrors) {
   ServerConfig bad;
   bad.qos = "carrier-pigeon";
   EXPECT_THROW(bad.validate(), std::invalid_argument);
+  EXPECT_EQ(c.decode_weights, "f32");
+  EXPECT_EQ(ServerConfig::from_json({{"decode_weights", "bf16"}}).decode_weights, "bf16");
+  ServerConfig fp8;
+  fp8.decode_weights = "fp8";
+  try {
+    fp8.validate();
+    FAIL() << "decode_weights fp8 accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("'fp8'"), std::string::npos) << e.what();
+  }
 }
 
 // A trained checkpoint's corpus.json decides the session/scene inputs (what the model was trained

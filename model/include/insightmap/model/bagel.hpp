@@ -69,6 +69,10 @@ class Bagel {
   Mat vit_inputs(const Mat& patches, const std::vector<int>& pos_ids, const std::vector<int>& seqlens) const;
   RowVec embed(int token) const;
 
+  // Which weights decoding reads (DecodeWeights, decoder.hpp): the decoder's und branch and lm_head.
+  // f32 (the default) is what the parity tests check.
+  void set_decode_weights(DecodeWeights w) { decoder.set_decode_weights(w, {lm_head}); }
+
   BagelConfig cfg;
   ParamStore params;
   MotDecoder decoder;

@@ -27,6 +27,17 @@ class PackedWeights;
 
 enum Expert { kUnd = 0, kGen = 1 };
 
+// The weights that decoding (forward_decode_batch: decode_step, decode_step_batch, generate_text)
+// reads. f32: the parameters themselves (what the parity tests check). bf16: copies rounded to
+// bfloat16 (8 significant bits, relative error <= 2^-8 per weight, accumulated in float32) at half
+// the bytes. Decoding a token reads every weight of the und branch and lm_head once and is bound
+// by memory bandwidth, so bf16 roughly halves its time; its logits then differ from f32's at that
+// precision (the KV rows it writes too). Prefill, flow queries and training always read f32.
+enum class DecodeWeights { f32, bf16 };
+// "f32" / "bf16", and back (throws std::invalid_argument naming the bad value).
+const char* decode_weights_name(DecodeWeights w);
+DecodeWeights parse_decode_weights(const std::string& s);
+
 struct DecoderLayerParams {
   // [expert]: kUnd = plain BAGEL name, kGen = its _moe_gen twin.
   ParamId in_norm[2], q_w[2], q_b[2], k_w[2], k_b[2], v_w[2], v_b[2], o_w[2], q_norm[2], k_norm[2];
@@ -81,6 +92,7 @@ class MotDecoder {
 
   // Batched single-token decoding: token b (row b of x, und expert) is appended to caches[b] at
   // position positions[b] and attends to that cache only. Returns hidden states (B, H). Commits.
+  // Reads the weights set_decode_weights chose.
   Mat forward_decode_batch(const ParamStore& ps, const Mat& x, const std::vector<int>& positions,
                            const std::vector<KvCache*>& caches) const;
 
@@ -94,6 +106,14 @@ class MotDecoder {
   // How many times the layers' linear weights were packed for the matrix kernel: once per change of
   // the ParamStore's values (see ParamStore::version), not once per forward.
   int64_t weight_packs() const;
+
+  // Which copy of the layers' linear weights, and of `extra` weights (Bagel's lm_head), decoding
+  // reads (see DecodeWeights). Takes effect on the next forward; copies are made on first use.
+  void set_decode_weights(DecodeWeights w, std::vector<ParamId> extra = {});
+  DecodeWeights decode_weights() const { return decode_weights_; }
+  // y = x W^T (+ b) for one of the weights the decoder prepares (its layers' and the extra ones);
+  // with `decoding`, from the copy set_decode_weights chose. Any other weight is read as stored.
+  void project(MatRef y, const CMatRef& x, const ParamStore& ps, ParamId w, const float* b, bool decoding) const;
 
  private:
   // The packed W^T of every layer's linear weights (model/src/packed_weights.hpp); a copy of the
@@ -112,7 +132,8 @@ class MotDecoder {
   const detail::PackedWeights& packed(const ParamStore& ps) const;
 
   LlmConfig cfg_;
-  std::vector<ParamId> linear_weights_;
+  std::vector<ParamId> linear_weights_, prepared_, bf16_ids_;  // prepared_: linear_weights_ + the extra ones
+  DecodeWeights decode_weights_ = DecodeWeights::f32;
   PackSlot packs_;
 };
 

@@ -22,6 +22,9 @@ struct BagelEngineOptions {
   std::string task_config;
   int flow_steps = 10;        // Euler steps of imagine's map generation
   std::uint64_t seed = 0;     // imagine's initial noise
+  // Weights decoding reads: "f32" (the checkpoint's values) or "bf16" (copies at half the bytes,
+  // about twice as fast per decoded token; model/decoder.hpp DecodeWeights).
+  std::string decode_weights = "f32";
 };
 
 // Loads <dir>/config.json + model.safetensors (Bagel::load), tokenizer.json and ae.safetensors.

@@ -24,6 +24,7 @@ struct ServerConfig {
   std::uint64_t max_requests = 0;      // bounded mode: drain and exit after this many replies (0 = no limit)
   double exit_after_idle_s = 0;        // bounded mode: drain and exit after this long without a request
   std::string log_level = "info";
+  std::string decode_weights = "f32";  // f32 | bf16: the weights decoding reads (BagelEngineOptions)
   SchedulerConfig scheduler;
   SessionConfig session;
   SceneConfig scene;
