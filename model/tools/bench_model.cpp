@@ -154,20 +154,16 @@ int main(int argc, char** argv) {
     for (int& t : ctx) t = tok(rng);
     prefill_text(m, cache, ctx);
     const int len = cache.len, rope = cache.rope;
-    const Stats dec = time_ms(std::max(warmup, 3), decode_reps, [&] {
+    const auto decode_once = [&] {
       cache.truncate(len, rope);
-      decode_step(m, cache, 5);
-    });
+      return decode_step(m, cache, 5);
+    };
+    const Stats dec = time_ms(std::max(warmup, 3), decode_reps, decode_once);
+    const RowVec ref = decode_once();
     // the same with bfloat16 decode weights (DecodeWeights), and how far its logits are from f32's
-    cache.truncate(len, rope);
-    const RowVec ref = decode_step(m, cache, 5);
     m.set_decode_weights(DecodeWeights::bf16);
-    cache.truncate(len, rope);
-    const RowVec low = decode_step(m, cache, 5);
-    const Stats dec16 = time_ms(std::max(warmup, 3), decode_reps, [&] {
-      cache.truncate(len, rope);
-      decode_step(m, cache, 5);
-    });
+    const RowVec low = decode_once();
+    const Stats dec16 = time_ms(std::max(warmup, 3), decode_reps, decode_once);
     m.set_decode_weights(DecodeWeights::f32);
     Eigen::Index top_ref = 0, top_low = 0;
     ref.maxCoeff(&top_ref);

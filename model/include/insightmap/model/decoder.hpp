@@ -32,7 +32,9 @@ enum Expert { kUnd = 0, kGen = 1 };
 // bfloat16 (8 significant bits, relative error <= 2^-8 per weight, accumulated in float32) at half
 // the bytes. Decoding a token reads every weight of the und branch and lm_head once and is bound
 // by memory bandwidth, so bf16 roughly halves its time; its logits then differ from f32's at that
-// precision (the KV rows it writes too). Prefill, flow queries and training always read f32.
+// precision (the KV rows it writes too). Prefill, flow queries and training always read f32. The
+// fast path needs AVX-512 (kernels::use_avx512); elsewhere the copies are read by a portable loop
+// that is slower than float32 through OpenBLAS, so keep f32 there.
 enum class DecodeWeights { f32, bf16 };
 // "f32" / "bf16", and back (throws std::invalid_argument naming the bad value).
 const char* decode_weights_name(DecodeWeights w);
