@@ -1,5 +1,6 @@
-// Private: the AVX-512 element-wise kernels (vecmath_avx512.cpp), to be called only where
-// kernels::use_avx512() (sgemm.hpp) is true; ops.cpp holds the portable versions beside the calls.
+// Private: the AVX-512 element-wise kernels and the bfloat16-weight product of decoding
+// (vecmath_avx512.cpp), to be called only where kernels::use_avx512() (sgemm.hpp) is true; ops.cpp
+// and packed_weights.cpp hold the portable versions beside the calls.
 // Plain declarations and <cstdint> alone, as sgemm_kernel.hpp. exp is a degree-6 polynomial after
 // range reduction (Cephes' expf scheme): within 2 ulp of std::exp over the float range.
 #pragma once
