@@ -340,7 +340,6 @@ DecodeWeights parse_decode_weights(const std::string& s) {
 }
 
 void MotDecoder::set_decode_weights(DecodeWeights w, std::vector<ParamId> extra) {
-  decode_weights_ = w;
   prepared_ = linear_weights_;
   for (ParamId id : extra)
     if (std::find(prepared_.begin(), prepared_.end(), id) == prepared_.end()) prepared_.push_back(id);

@@ -112,7 +112,7 @@ class MotDecoder {
   // Which copy of the layers' linear weights, and of `extra` weights (Bagel's lm_head), decoding
   // reads (see DecodeWeights). Takes effect on the next forward; copies are made on first use.
   void set_decode_weights(DecodeWeights w, std::vector<ParamId> extra = {});
-  DecodeWeights decode_weights() const { return decode_weights_; }
+  DecodeWeights decode_weights() const { return bf16_ids_.empty() ? DecodeWeights::f32 : DecodeWeights::bf16; }
   // y = x W^T (+ b) for one of the weights the decoder prepares (its layers' and the extra ones);
   // with `decoding`, from the copy set_decode_weights chose. Any other weight is read as stored.
   void project(MatRef y, const CMatRef& x, const ParamStore& ps, ParamId w, const float* b, bool decoding) const;
@@ -134,8 +134,8 @@ class MotDecoder {
   const detail::PackedWeights& packed(const ParamStore& ps) const;
 
   LlmConfig cfg_;
-  std::vector<ParamId> linear_weights_, prepared_, bf16_ids_;  // prepared_: linear_weights_ + the extra ones
-  DecodeWeights decode_weights_ = DecodeWeights::f32;
+  // prepared_: linear_weights_ + the extra ones; bf16_ids_: those with bfloat16 copies (none: f32)
+  std::vector<ParamId> linear_weights_, prepared_, bf16_ids_;
   PackSlot packs_;
 };
 
