@@ -3,7 +3,9 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <climits>
 #include <cmath>
+#include <cstdint>
 #include <filesystem>
 #include <sstream>
 #include <stdexcept>
@@ -14,7 +16,8 @@ MapVariant parse_map_variant(const std::string& name) {
   if (name == "blank") return MapVariant::kBlank;
   if (name == "unnumbered") return MapVariant::kUnnumbered;
   if (name == "full") return MapVariant::kFull;
-  throw std::invalid_argument("unknown map variant '" + name + "'; known: blank, unnumbered, full");
+  if (name == "goal") return MapVariant::kGoal;
+  throw std::invalid_argument("unknown map variant '" + name + "'; known: blank, unnumbered, full, goal");
 }
 
 std::string to_string(MapVariant v) {
@@ -22,6 +25,7 @@ std::string to_string(MapVariant v) {
     case MapVariant::kBlank: return "blank";
     case MapVariant::kUnnumbered: return "unnumbered";
     case MapVariant::kFull: return "full";
+    case MapVariant::kGoal: return "goal";
   }
   return "?";
 }
@@ -183,13 +187,15 @@ void draw_label(cv::Mat& img, cv::Point top_left, int number, int s, const Rgb8&
 
 // Picks where a location's label goes: the first of the four corners around the dot (up-right,
 // up-left, down-right, down-left) that stays inside the image and clear of labels already
-// placed; in crowded spots the corners are pushed outwards step by step, and if nothing is
-// clear the least-overlapping spot wins. Greedy in location order, so deterministic.
+// placed and of the keep-out rectangles (agent arrow, goal disc); in crowded spots the corners
+// are pushed outwards step by step. If nothing is clear, the spot clear of the keep-outs with the
+// least label overlap wins (and only if every spot touches a keep-out, the least-touching one).
+// Greedy in location order, so deterministic.
 cv::Rect place_label(const cv::Point& dot, int radius, const cv::Size& sz, const cv::Size& image,
-                     const std::vector<cv::Rect>& placed) {
+                     const std::vector<cv::Rect>& placed, const std::vector<cv::Rect>& keep_out) {
   cv::Rect best;
-  long best_overlap = -1;
-  for (int push = 0; push <= 8; ++push) {
+  long best_keep = -1, best_overlap = -1;
+  for (int push = 0; push <= 12; ++push) {
     const int g = radius + 1 + push * std::max(1, sz.height / 3);
     const std::array<cv::Point, 4> corners = {
         cv::Point{dot.x + g, dot.y - g - sz.height + 1}, cv::Point{dot.x - g - sz.width + 1, dot.y - g - sz.height + 1},
@@ -199,10 +205,12 @@ cv::Rect place_label(const cv::Point& dot, int radius, const cv::Size& sz, const
       tl.y = std::clamp(tl.y, 0, std::max(0, image.height - sz.height));
       // One pixel of margin so neighbouring boxes never touch.
       const cv::Rect r(tl, sz), grown(tl.x - 1, tl.y - 1, sz.width + 2, sz.height + 2);
-      long overlap = 0;
+      long keep = 0, overlap = 0;
+      for (const cv::Rect& k : keep_out) keep += (r & k).area();
       for (const cv::Rect& p : placed) overlap += (grown & p).area();
-      if (overlap == 0) return r;
-      if (best_overlap < 0 || overlap < best_overlap) {
+      if (keep == 0 && overlap == 0) return r;
+      if (best_keep < 0 || keep < best_keep || (keep == best_keep && overlap < best_overlap)) {
+        best_keep = keep;
         best_overlap = overlap;
         best = r;
       }
@@ -259,13 +267,21 @@ void draw_geometry(cv::Mat& img, const TopDownMap& g, const MapFrame& frame, con
   }
 }
 
-void draw_agent(cv::Mat& img, const MapFrame& frame, const Pose2& a, const MapStyle& style) {
-  const float len = std::max(3.0f, static_cast<float>(style.size_px) / 40.0f) * frame.metres_per_px;
+// Arrow corners in continuous pixel coordinates: tip 0.6 L ahead of the position, back corners
+// 0.4 L behind it and 3/8 L to either side (L = agent_px()).
+std::array<Eigen::Vector2f, 3> agent_triangle(const MapFrame& frame, const Pose2& a, const MapStyle& style) {
+  const float len = static_cast<float>(style.agent_px()) * frame.metres_per_px;
   const Eigen::Vector2f p(a.x, a.y), f(std::cos(a.yaw), std::sin(a.yaw)), l(-f.y(), f.x());
-  const std::array<Eigen::Vector2f, 3> tri = {p + f * len, p - f * (0.6f * len) + l * (0.6f * len),
-                                              p - f * (0.6f * len) - l * (0.6f * len)};
+  return {frame.to_pixel(p + f * (0.6f * len)), frame.to_pixel(p - f * (0.4f * len) + l * (0.375f * len)),
+          frame.to_pixel(p - f * (0.4f * len) - l * (0.375f * len))};
+}
+
+void draw_agent(cv::Mat& img, const MapFrame& frame, const Pose2& a, const MapStyle& style) {
+  const auto tri = agent_triangle(frame, a, style);
   std::array<cv::Point, 3> pts;
-  for (std::size_t i = 0; i < 3; ++i) pts[i] = to_cv(frame.to_pixel(tri[i]));
+  for (std::size_t i = 0; i < 3; ++i) pts[i] = to_cv(tri[i]);
+  // Halo: a 3-px outline in the outline colour; the filled arrow then covers its inner half.
+  cv::polylines(img, std::vector<cv::Point>(pts.begin(), pts.end()), true, sc(style.agent_outline), 3, cv::LINE_8);
   cv::fillConvexPoly(img, pts.data(), 3, sc(style.agent), cv::LINE_8);
 }
 
@@ -281,6 +297,32 @@ void draw_target(cv::Mat& img, const MapFrame& frame, const TargetBox& b, const 
 }
 
 }  // namespace
+
+cv::Rect agent_marker_rect(const MapFrame& frame, const Pose2& agent, const MapStyle& style) {
+  const auto tri = agent_triangle(frame, agent, style);
+  int x0 = INT_MAX, y0 = INT_MAX, x1 = INT_MIN, y1 = INT_MIN;
+  for (const auto& t : tri) {
+    const cv::Point p = to_cv(t);
+    x0 = std::min(x0, p.x);
+    y0 = std::min(y0, p.y);
+    x1 = std::max(x1, p.x);
+    y1 = std::max(y1, p.y);
+  }
+  // The 3-px halo reaches one pixel beyond the corners; one more pixel of clearance.
+  return {x0 - 2, y0 - 2, x1 - x0 + 5, y1 - y0 + 5};
+}
+
+Eigen::Vector2f goal_disc_centre(const MapFrame& frame, const Eigen::Vector2f& goal_world, const MapStyle& style) {
+  const Eigen::Vector2f c(0.5f * static_cast<float>(frame.width), 0.5f * static_cast<float>(frame.height));
+  const Eigen::Vector2f d = frame.to_pixel(goal_world) - c;
+  const float inset = static_cast<float>(style.goal_radius()) + 0.5f;
+  const float hx = std::max(0.0f, c.x() - inset), hy = std::max(0.0f, c.y() - inset);
+  // Largest s <= 1 that keeps c + s d inside the inset box.
+  float s = 1.0f;
+  if (std::abs(d.x()) > hx) s = std::min(s, hx / std::abs(d.x()));
+  if (std::abs(d.y()) > hy) s = std::min(s, hy / std::abs(d.y()));
+  return c + s * d;
+}
 
 cv::Mat render_map(const TopDownMap& geometry, const MapFrame& frame, const MapOverlay& overlay, MapVariant variant,
                    const MapStyle& style) {
@@ -306,21 +348,29 @@ cv::Mat render_map(const TopDownMap& geometry, const MapFrame& frame, const MapO
     cv::polylines(img, pts, false, sc(style.trajectory), lw, cv::LINE_8);
   }
   if (overlay.target) draw_target(img, frame, *overlay.target, style);
-  const int dot = std::max(1, style.size_px / 128);
+  const int dot = style.dot_radius();
   for (const auto& p : overlay.locations) cv::circle(img, to_cv(frame.to_pixel(p)), dot, sc(style.location), -1, cv::LINE_8);
-  if (overlay.agent) draw_agent(img, frame, *overlay.agent, style);
-  if (variant == MapVariant::kFull) {
-    // Labels last so they stay readable over everything else.
+  std::vector<cv::Rect> keep_out;
+  if (variant == MapVariant::kGoal && overlay.goal) {
+    const cv::Point g = to_cv(goal_disc_centre(frame, *overlay.goal, style));
+    const int r = style.goal_radius();
+    cv::circle(img, g, r, sc(style.goal), -1, cv::LINE_8);
+    keep_out.emplace_back(g.x - r - 1, g.y - r - 1, 2 * r + 3, 2 * r + 3);
+  }
+  if (overlay.agent) keep_out.push_back(agent_marker_rect(frame, *overlay.agent, style));
+  if (variant == MapVariant::kFull || variant == MapVariant::kGoal) {
     const int s = style.digit_scale();
     std::vector<cv::Rect> placed;
     for (std::size_t i = 0; i < overlay.locations.size(); ++i) {
       const cv::Point p = to_cv(frame.to_pixel(overlay.locations[i]));
       const int label = overlay.labels.empty() ? static_cast<int>(i) + 1 : overlay.labels[i];
-      const cv::Rect r = place_label(p, dot, label_size(label, s), img.size(), placed);
+      const cv::Rect r = place_label(p, dot, label_size(label, s), img.size(), placed, keep_out);
       placed.push_back(r);
       draw_label(img, r.tl(), label, s, style.label_fg, style.label_bg);
     }
   }
+  // The agent last: nothing is ever drawn over it.
+  if (overlay.agent) draw_agent(img, frame, *overlay.agent, style);
   return img;
 }
 

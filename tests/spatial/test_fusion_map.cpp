@@ -259,6 +259,141 @@ TEST(FusionMap, SceneAndTargetMapsFromTheTsdf) {
   check_golden(target, "scene_target_128.png");
 }
 
+// Pixels of exactly this colour inside `r` (clipped to the image).
+int count_in(const cv::Mat& img, const cv::Rect& r, const Rgb8& v) {
+  const cv::Rect clip = r & cv::Rect(0, 0, img.cols, img.rows);
+  int n = 0;
+  for (int y = clip.y; y < clip.y + clip.height; ++y) {
+    for (int x = clip.x; x < clip.x + clip.width; ++x) n += is(img, y, x, v) ? 1 : 0;
+  }
+  return n;
+}
+
+// Bounding box of the pixels of exactly this colour (empty when none).
+cv::Rect colour_box(const cv::Mat& img, const Rgb8& v) {
+  cv::Mat mask(img.rows, img.cols, CV_8UC1, cv::Scalar(0));
+  for (int r = 0; r < img.rows; ++r) {
+    for (int c = 0; c < img.cols; ++c) {
+      if (is(img, r, c, v)) mask.at<std::uint8_t>(r, c) = 255;
+    }
+  }
+  return cv::boundingRect(mask);
+}
+
+TEST(FusionMap, LabelsNeverCoverTheAgentMarker) {
+  // History locations crowd the agent: one under it, others 0.3-1 m away (1-4 px at 64 px), as
+  // the latest history views of a navigation episode are. At every size the labels are all
+  // readable, no label pixel lies in the arrow's rectangle, and the arrow is whole: its pixels
+  // are those of the same map drawn without any location.
+  const TopDownMap room = synthetic_room();
+  MapOverlay o;
+  o.agent = Pose2{6.0f, 6.0f, 0.7f};
+  o.trajectory = {{3.0f, 6.0f}, {5.0f, 6.0f}, {6.0f, 6.0f}};
+  o.locations = {{6.0f, 6.0f}, {6.3f, 6.2f}, {5.4f, 5.6f}, {5.0f, 6.0f}, {6.0f, 7.0f}};
+  o.labels = {9, 8, 7, 10, 11};
+  MapOverlay agent_only = o;
+  agent_only.locations.clear();
+  agent_only.labels.clear();
+  for (const int px : {64, 96, 112, 128, 512}) {
+    MapStyle style;
+    style.size_px = px;
+    const MapFrame frame = local_map_frame(*o.agent, style);
+    const cv::Mat full = render_map(room, frame, o, MapVariant::kFull, style);
+    const cv::Rect arrow = agent_marker_rect(frame, *o.agent, style);
+    EXPECT_EQ(count_in(full, arrow, style.label_bg) + count_in(full, arrow, style.label_fg), 0) << px << " px";
+    const cv::Mat alone = render_map(room, frame, agent_only, MapVariant::kFull, style);
+    int arrow_px = 0;
+    for (int r = 0; r < full.rows; ++r) {
+      for (int c = 0; c < full.cols; ++c) {
+        if (!is(alone, r, c, style.agent)) continue;
+        ++arrow_px;
+        EXPECT_TRUE(is(full, r, c, style.agent)) << px << " px: agent pixel (" << c << ", " << r << ") covered";
+      }
+    }
+    EXPECT_GT(arrow_px, 15) << px << " px";
+    if (style.digit_scale() == 1) {
+      EXPECT_EQ(read_labels(full, style), (std::multiset<int>{7, 8, 9, 10, 11})) << px << " px";
+    }
+  }
+}
+
+TEST(FusionMap, MarksAreLegibleAtVitPatchScale) {
+  // 112 px (the ViT map size, 14 px patches): the arrow is 7-9 px long and heading up (the local
+  // map is heading-up), the trajectory 2 px wide, a location dot at least radius 2.
+  const TopDownMap room = synthetic_room();
+  MapStyle style;
+  style.size_px = 112;
+  MapOverlay o;
+  o.agent = Pose2{6.0f, 6.0f, 0.0f};  // facing +x: the path behind the agent is image-down
+  o.trajectory = {{2.0f, 6.0f}, {6.0f, 6.0f}};
+  o.locations = {{3.0f, 6.0f}};
+  const MapFrame frame = local_map_frame(*o.agent, style);
+  const cv::Mat img = render_map(room, frame, o, MapVariant::kUnnumbered, style);
+  const cv::Rect a = colour_box(img, style.agent);
+  EXPECT_GE(a.height, 7);
+  EXPECT_LE(a.height, 9);
+  EXPECT_GE(a.width, 5);
+  EXPECT_NEAR(a.x + 0.5 * a.width, 56.0, 1.0);
+  // Trajectory: a vertical line below the agent, thickness 2 (OpenCV draws it 2-3 px wide).
+  const int row = 56 + static_cast<int>(1.5f / frame.metres_per_px);
+  int line = 0;
+  for (int c = 0; c < img.cols; ++c) line += is(img, row, c, style.trajectory) ? 1 : 0;
+  EXPECT_GE(line, 2);
+  EXPECT_LE(line, 3);
+  // The dot 3 m behind: a filled disc of radius >= 2 (13 px or more).
+  int dot = 0;
+  centroid(img, style.location, &dot);
+  EXPECT_GE(dot, 13);
+  EXPECT_GE(style.dot_radius(), 2);
+  // Sizes grow with the map: 512 px marks are at least as large as before this scaling (2 px
+  // line, radius 4 dots, arrow 20 px).
+  style.size_px = 512;
+  EXPECT_GE(style.line_px(), 2);
+  EXPECT_GE(style.dot_radius(), 4);
+  EXPECT_GE(style.agent_px(), 20);
+  style.size_px = 64;
+  EXPECT_GE(style.agent_px(), 7);
+  EXPECT_GE(style.dot_radius(), 2);
+}
+
+TEST(FusionMap, GoalVariantDrawsTheGoal) {
+  const TopDownMap room = synthetic_room();
+  MapStyle style;
+  style.size_px = 112;
+  MapOverlay o = history_overlay();
+  const MapFrame frame = local_map_frame(*o.agent, style);
+  // No goal colour anywhere without the goal variant, or without a goal.
+  o.goal = Eigen::Vector2f(8.0f, 3.0f);
+  const cv::Mat full = render_map(room, frame, o, MapVariant::kFull, style);
+  int n = 0;
+  centroid(full, style.goal, &n);
+  EXPECT_EQ(n, 0);
+  MapOverlay no_goal = o;
+  no_goal.goal.reset();
+  EXPECT_EQ(cv::norm(render_map(room, frame, no_goal, MapVariant::kGoal, style), full, cv::NORM_INF), 0.0);
+  // Inside the map: a disc of the goal colour centred on the goal's pixel; labels as kFull.
+  const cv::Mat goal = render_map(room, frame, o, MapVariant::kGoal, style);
+  const Eigen::Vector2f gp = frame.to_pixel(*o.goal);
+  const cv::Point2f gc = centroid(goal, style.goal, &n);
+  EXPECT_GE(n, 25);  // radius 3
+  EXPECT_NEAR(gc.x + 0.5f, gp.x(), 1.0f);
+  EXPECT_NEAR(gc.y + 0.5f, gp.y(), 1.0f);
+  EXPECT_TRUE(is(goal, static_cast<int>(gp.y()), static_cast<int>(gp.x()), style.goal));
+  EXPECT_EQ(read_labels(goal, style), (std::multiset<int>{3, 7, 12}));
+  // Outside (30 m away): clipped to the border, in the goal's direction from the agent.
+  o.goal = Eigen::Vector2f(36.0f, 6.0f);
+  const cv::Mat far = render_map(room, frame, o, MapVariant::kGoal, style);
+  const cv::Rect box = colour_box(far, style.goal);
+  ASSERT_GT(box.area(), 0);
+  EXPECT_TRUE(box.x == 0 || box.y == 0 || box.br().x == 112 || box.br().y == 112)
+      << "goal disc at " << box.x << "," << box.y << " " << box.width << "x" << box.height;
+  const Eigen::Vector2f dir = frame.to_pixel(*o.goal) - Eigen::Vector2f(56.0f, 56.0f);
+  const Eigen::Vector2f got(box.x + 0.5f * box.width - 56.0f, box.y + 0.5f * box.height - 56.0f);
+  EXPECT_GT(dir.normalized().dot(got.normalized()), 0.99f);
+  EXPECT_EQ(parse_map_variant("goal"), MapVariant::kGoal);
+  EXPECT_EQ(to_string(MapVariant::kGoal), "goal");
+}
+
 TEST(FusionMap, RejectsBadStyleAndOverlay) {
   MapStyle style;
   style.size_px = 4;

@@ -8,6 +8,13 @@
 // * Grounding target map: the full-scene map with a target box's footprint drawn on it.
 //
 // Ablation variants: kBlank (background only), kUnnumbered (no location labels), kFull.
+// Diagnostic variant kGoal (never shipped; issue 17 sanity ladder rung 4(b)): kFull plus the
+// overlay's goal as a disc, clipped to the map border along the ray from the centre when it lies
+// outside. kGoal without an overlay goal draws exactly kFull.
+//
+// Legibility at ViT patch scale (64-128 px maps seen through 14 px patches): every mark has a
+// minimum pixel size and grows with size_px (MapStyle::*_px below). The agent arrow is drawn
+// last, and labels are placed clear of it (and of the goal disc), so no label ever covers it.
 // Rendering is single-threaded integer/float arithmetic with non-antialiased OpenCV primitives,
 // so the same inputs give the same pixels. Images are CV_8UC3 in RGB order.
 #pragma once
@@ -17,6 +24,7 @@
 #include <Eigen/Core>
 #include <opencv2/core/mat.hpp>
 
+#include <algorithm>
 #include <array>
 #include <optional>
 #include <string>
@@ -24,8 +32,8 @@
 
 namespace insightmap::spatial {
 
-enum class MapVariant { kBlank, kUnnumbered, kFull };
-// "blank", "unnumbered", "full"; parse throws std::invalid_argument naming the valid choices.
+enum class MapVariant { kBlank, kUnnumbered, kFull, kGoal };
+// "blank", "unnumbered", "full", "goal"; parse throws std::invalid_argument naming the valid choices.
 MapVariant parse_map_variant(const std::string& name);
 std::string to_string(MapVariant v);
 
@@ -45,13 +53,23 @@ struct MapStyle {
   Rgb8 label_fg = {0, 0, 0};
   Rgb8 label_bg = {255, 255, 160};
   Rgb8 agent = {230, 20, 20};
+  Rgb8 agent_outline = {255, 255, 255};  // 1-px halo around the arrow, so it reads on dark walls
+  Rgb8 goal = {0, 200, 70};        // kGoal only
   Rgb8 target = {230, 0, 230};
   // Digit scale: 0 = automatic, max(1, size_px / 128) (3x5-pixel digits at 128 px and below).
   int label_scale = 0;
 
   // Throws std::invalid_argument naming the bad field and value.
   void validate() const;
-  int line_px() const { return std::max(1, size_px / 256); }
+  // Mark sizes in pixels (size_px -> value at 64 / 112 / 128 / 256 / 512):
+  //   line_px       trajectory width          1 / 2 / 2 / 2 / 4
+  //   dot_radius    location dot radius       2 / 3 / 3 / 4 / 8
+  //   agent_px      arrow length, tip to back 7 / 8 / 9 / 17 / 33 (width 3/4 of it)
+  //   goal_radius   goal disc radius          3 / 3 / 4 / 8 / 16
+  int line_px() const { return size_px < 96 ? 1 : std::max(2, size_px / 128); }
+  int dot_radius() const { return size_px < 96 ? 2 : std::max(3, size_px / 64); }
+  int agent_px() const { return std::max(7, size_px / 16 + 1); }
+  int goal_radius() const { return std::max(3, size_px / 32); }
   int digit_scale() const { return label_scale > 0 ? label_scale : std::max(1, size_px / 128); }
 };
 
@@ -98,10 +116,12 @@ struct MapOverlay {
   std::vector<int> labels;                  // same length as locations, or empty = 1, 2, ...
   std::optional<Pose2> agent;               // current pose marker
   std::optional<TargetBox> target;          // grounding target footprint
+  std::optional<Eigen::Vector2f> goal;      // world x-y; drawn by kGoal only
 };
 
 // Draws geometry (a TopDownMap from Tsdf::top_down, in any axis-aligned region) and the overlay
-// into the frame. Each pixel takes the cells under its footprint: obstacle if any is, else free if
+// into the frame, in this order: geometry, trajectory, target, location dots, goal (kGoal), labels
+// (kFull / kGoal; never over the agent marker or the goal disc), agent arrow. Each pixel takes the cells under its footprint: obstacle if any is, else free if
 // any is, else unknown. Throws std::invalid_argument on a bad style or mismatched labels.
 cv::Mat render_map(const TopDownMap& geometry, const MapFrame& frame, const MapOverlay& overlay,
                    MapVariant variant, const MapStyle& style);
@@ -111,6 +131,12 @@ cv::Mat render_local_map(const Tsdf& tsdf, const Pose2& agent, float floor_z, co
                          MapVariant variant, const MapStyle& style);
 cv::Mat render_scene_map(const Tsdf& tsdf, const Eigen::Vector2f& scene_min, const Eigen::Vector2f& scene_max,
                          float floor_z, const MapOverlay& overlay, MapVariant variant, const MapStyle& style);
+
+// The pixel rectangle the agent arrow (halo included) covers in `frame`; labels keep out of it.
+cv::Rect agent_marker_rect(const MapFrame& frame, const Pose2& agent, const MapStyle& style);
+// The goal disc's centre in continuous pixel coordinates: the goal itself, or where the ray from
+// the image centre towards it meets the border inset by goal_radius() + 0.5 when it lies outside.
+Eigen::Vector2f goal_disc_centre(const MapFrame& frame, const Eigen::Vector2f& goal_world, const MapStyle& style);
 
 // The 3x5 digit font used for labels: glyph rows, bit 2 = left column. Exposed so tests can read
 // labels back from pixels.
