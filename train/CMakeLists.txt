@@ -10,8 +10,12 @@ insightmap_add_library(train
     src/progress.cpp
     src/trainer.cpp
     src/evaluate.cpp
+    src/probe.cpp
+    src/loss_weights.cpp
+    src/closed_loop.cpp
     src/dagger.cpp
-  DEPS insightmap::data insightmap::tasks insightmap::model insightmap::eval nlohmann_json::nlohmann_json
+  DEPS insightmap::data insightmap::tasks insightmap::model insightmap::eval insightmap::eval_harness
+       nlohmann_json::nlohmann_json
        opencv_core opencv_imgproc opencv_imgcodecs
   PRIVATE_DEPS OpenMP::OpenMP_CXX)
 if(TARGET MPI::MPI_CXX)

@@ -44,6 +44,8 @@ inline data::Example synthetic_example(std::size_t i, bool heldout) {
     ex.action = tasks::MacroAction{i % 2 ? spatial::Action::move_forward : spatial::Action::turn_left,
                                    1 + static_cast<int>(i % 3)};
     ex.target_map = noise_image(16, i * 31 + 29);
+    // Four consecutive examples form an episode (the probes spread their states over episodes).
+    ex.meta = {{"episode_id", "syn_ep" + std::to_string(i / 4)}, {"step", static_cast<int>(i % 4)}};
   } else {
     ex.task = tasks::TaskKind::qa;
     ex.question = "what colour is the chair?";

@@ -4,6 +4,7 @@
 #include "insightmap/train/config.hpp"
 #include "insightmap/train/mixture.hpp"
 #include "insightmap/train/optim.hpp"
+#include "insightmap/train/probe.hpp"
 #include "insightmap/train/progress.hpp"
 
 #include "insightmap/model/adamw.hpp"
@@ -11,10 +12,13 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
+#include <sstream>
 
 using namespace insightmap;
 using namespace insightmap::train;
@@ -207,6 +211,36 @@ TEST(Mixture, DaggerStatesPooledOrGivenTheirShare) {
   EXPECT_THROW(add_dagger_pool(pools, w, 3, 1.2), std::invalid_argument);
 }
 
+// Not a terminal: one plain line per `every` steps (and the last), no carriage returns; the VAE
+// stage names its own numbers and unit. A terminal: one line redrawn with '\r'.
+TEST(Progress, FileLogGetsOneLinePerLogEveryStepsWithoutCarriageReturns) {
+  std::ostringstream file;
+  ProgressBar bar(file, true, /*tty=*/false, /*every=*/3);
+  bar.start("vae", 7, 0);
+  for (int s = 1; s <= 7; ++s) bar.update(s, {{"loss", 0.5}, {"recon", 0.25}, {"kl", 2.0}}, 12.5, "img/s");
+  bar.finish();
+  const std::string out = file.str();
+  EXPECT_EQ(out.find('\r'), std::string::npos) << out;
+  std::vector<std::string> lines;
+  std::istringstream in(out);
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  ASSERT_EQ(lines.size(), 3u) << out;  // steps 3, 6 and the last, 7
+  EXPECT_EQ(lines[0].rfind("[vae] 3/7 loss 0.5000 recon 0.2500 kl 2.0000 12.5 img/s elapsed ", 0), 0u) << lines[0];
+  EXPECT_EQ(lines[2].rfind("[vae] 7/7 ", 0), 0u) << lines[2];
+  EXPECT_EQ(out.find("tok/s"), std::string::npos);
+  EXPECT_EQ(out.find(" ce "), std::string::npos);
+
+  std::ostringstream term;
+  ProgressBar tty(term, true, /*tty=*/true, /*every=*/3);
+  tty.start("nav", 4, 0);
+  for (int s = 1; s <= 4; ++s) tty.update(s, {{"loss", 1.0}, {"ce", 0.5}, {"map", 0.25}}, 100, "tok/s");
+  tty.finish();
+  const std::string t = term.str();
+  EXPECT_EQ(std::count(t.begin(), t.end(), '\r'), 4);  // every step redrawn
+  EXPECT_EQ(std::count(t.begin(), t.end(), '\n'), 1);  // ended once
+  EXPECT_NE(t.find("ce 0.5000 map 0.2500 100 tok/s"), std::string::npos) << t;
+}
+
 TEST(Progress, LossCurveIsDrawnAndLogTruncatesOnResume) {
   const auto dir = std::filesystem::temp_directory_path() / ("train_units_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
@@ -231,5 +265,165 @@ TEST(Progress, LossCurveIsDrawnAndLogTruncatesOnResume) {
   EXPECT_GT(coloured, 100);
   EXPECT_EQ(format_duration(245), "4m05s");
   EXPECT_EQ(format_duration(3720), "1h02m");
+  std::filesystem::remove_all(dir);
+}
+
+// The recipe keys of issue 17: the loss weighting, the joint stage's optimiser, the measurements.
+TEST(TrainConfig, RecipeKeysParseValidateAndRoundTrip) {
+  auto j = minimal();
+  EXPECT_EQ(TrainConfig::from_json(j).loss.length_reweight, "sqrt");  // BAGEL's, the default
+  j["loss"] = {{"length_reweight", true}};
+  EXPECT_EQ(TrainConfig::from_json(j).loss.length_reweight, "sqrt");
+  // written back as true, so checkpoints of configs that said true still compare equal
+  EXPECT_EQ(TrainConfig::from_json(j).to_json()["loss"]["length_reweight"], true);
+  j["loss"] = {{"length_reweight", false}};
+  EXPECT_EQ(TrainConfig::from_json(j).loss.length_reweight, "none");
+  j["loss"] = {{"length_reweight", "split"}};
+  const TrainConfig split = TrainConfig::from_json(j);
+  EXPECT_EQ(split.loss.length_reweight, "split");
+  EXPECT_EQ(TrainConfig::from_json(split.to_json()).loss.length_reweight, "split");
+  j["loss"] = {{"length_reweight", "half"}};
+  EXPECT_NE(error_of(j).find("loss.length_reweight = \"half\""), std::string::npos) << error_of(j);
+  j["loss"] = {{"length_reweight", 2}};
+  EXPECT_NE(error_of(j).find("loss.length_reweight = 2"), std::string::npos) << error_of(j);
+
+  j = minimal();
+  j["nav"] = {{"steps", 10}};
+  j["joint"] = {{"steps", 5}, {"continue_optimizer", true}, {"lr", 2e-4}, {"warmup_steps", 3}};
+  const TrainConfig c = TrainConfig::from_json(j);
+  EXPECT_TRUE(c.joint.continue_optimizer);
+  EXPECT_FLOAT_EQ(c.joint.peak_lr(c.optim), 2e-4f);
+  EXPECT_EQ(c.joint.warmup(c.optim), 3);
+  EXPECT_EQ(TrainConfig::from_json(c.to_json()).to_json(), c.to_json());
+  const TrainConfig d = TrainConfig::from_json(minimal());
+  EXPECT_FALSE(d.joint.continue_optimizer);
+  EXPECT_FLOAT_EQ(d.joint.peak_lr(d.optim), d.optim.lr);  // unset: the stage inherits optim.*
+  EXPECT_EQ(d.joint.warmup(d.optim), d.optim.warmup_steps);
+  j["joint"]["lr"] = 0;
+  EXPECT_NE(error_of(j).find("joint.lr = 0"), std::string::npos) << error_of(j);
+  j["joint"]["lr"] = 1e-4;
+  j["joint"]["warmup_steps"] = -2;
+  EXPECT_NE(error_of(j).find("joint.warmup_steps = -2"), std::string::npos) << error_of(j);
+  j["joint"]["warmup_steps"] = 0;
+  j["nav"]["steps"] = 0;
+  EXPECT_NE(error_of(j).find("joint.continue_optimizer = true"), std::string::npos) << error_of(j);
+
+  j = minimal();
+  j["eval"] = {{"nav_probe_states", 300}, {"closed_loop_episodes", 20}};
+  EXPECT_EQ(TrainConfig::from_json(j).eval.nav_probe_states, 300);
+  EXPECT_EQ(TrainConfig::from_json(j).eval.closed_loop_episodes, 20);
+  EXPECT_EQ(TrainConfig::from_json(minimal()).eval.closed_loop_episodes, 0);  // off by default
+  j["eval"] = {{"nav_probe_states", -1}};
+  EXPECT_NE(error_of(j).find("eval.nav_probe_states = -1"), std::string::npos) << error_of(j);
+  j["eval"] = {{"closed_loop_scenes", 0}};
+  EXPECT_NE(error_of(j).find("eval.closed_loop_scenes = 0"), std::string::npos) << error_of(j);
+  j["eval"] = {{"probes", 3}};
+  EXPECT_NE(error_of(j).find("unknown config key 'eval.probes'"), std::string::npos) << error_of(j);
+}
+
+// The navigation share of the joint stage's draws can be set to >= 70 % with ablation.weights
+// (DAgger states with dagger.share taking part of that navigation weight).
+TEST(TrainConfig, NavigationCanTakeSeventyPercentOfTheJointDraws) {
+  auto j = minimal();
+  j["ablation"] = {{"weights", {{"nav", 0.75}, {"qa", 0.1}, {"sqa", 0.05}, {"ground", 0.1}}}};
+  const TrainConfig c = TrainConfig::from_json(j);
+  std::map<std::string, std::vector<ItemRef>> pools;
+  for (std::size_t i = 0; i < 40; ++i)
+    for (const char* t : {"nav", "qa", "sqa", "ground"}) pools[t].push_back({0, i});
+  auto w = c.ablation.weights;
+  add_dagger_pool(pools, w, 100, 0.3);
+  MixtureStream s(pools, w, 5);
+  int nav = 0;
+  for (int i = 0; i < 10000; ++i, s.advance()) {
+    std::string t;
+    s.peek(&t);
+    nav += t == "nav" || t == "dagger";
+  }
+  EXPECT_NEAR(nav / 10000.0, 0.75, 0.015);
+}
+
+// Probe states: at most ceil(count / episodes) per episode, evenly spaced over its steps, taken
+// round by round over the episodes.
+TEST(NavProbe, StatesAreSpreadOverEpisodes) {
+  std::vector<ProbeCandidate> c;
+  std::size_t idx = 0;
+  auto episode = [&](const std::string& name, int len) {
+    for (int s = len - 1; s >= 0; --s) c.push_back({idx++, name, s});  // out of step order on purpose
+  };
+  episode("A", 6);  // indices 0..5 hold steps 5..0
+  episode("B", 2);  // 6, 7: steps 1, 0
+  episode("C", 1);  // 8
+  // ceil(5 / 3) = 2 per episode: A steps 1 and 4, B steps 0 and 1, C its only state
+  EXPECT_EQ(select_probe_states(c, 5), (std::vector<std::size_t>{4, 7, 8, 1, 6}));
+  EXPECT_EQ(select_probe_states(c, 3), (std::vector<std::size_t>{2, 6, 8}));  // one each, mid-episode: A step 3, B step 1
+  EXPECT_EQ(select_probe_states(c, 0).size(), 0u);
+  EXPECT_EQ(select_probe_states(c, 100).size(), 9u);  // every state, no repeats
+  // 120 episodes of 10 states, 300 probe states: 3 per episode at most, 300 distinct states
+  std::vector<ProbeCandidate> many;
+  for (int e = 0; e < 120; ++e)
+    for (int s = 0; s < 10; ++s) many.push_back({static_cast<std::size_t>(e * 10 + s), "ep" + std::to_string(e), s});
+  const auto sel = select_probe_states(many, 300);
+  ASSERT_EQ(sel.size(), 300u);
+  std::map<std::size_t, int> per_episode;
+  for (auto i : sel) ++per_episode[i / 10];
+  EXPECT_EQ(per_episode.size(), 120u);
+  for (const auto& [e, n] : per_episode) EXPECT_LE(n, 3) << e;
+  EXPECT_EQ(std::set<std::size_t>(sel.begin(), sel.end()).size(), 300u);
+}
+
+TEST(NavProbe, RecallAndConfusionOnAKnownCase) {
+  using A = spatial::Action;
+  const tasks::MacroConfig macro;  // 3 steps: 10 classes
+  const std::vector<tasks::MacroAction> expert = {{A::stop, 1}, {A::stop, 1},        {A::move_forward, 3},
+                                                  {A::move_forward, 3}, {A::turn_left, 1}};
+  const std::vector<std::optional<tasks::MacroAction>> pred = {
+      tasks::MacroAction{A::stop, 1}, tasks::MacroAction{A::move_forward, 1}, tasks::MacroAction{A::move_forward, 3},
+      std::nullopt, tasks::MacroAction{A::turn_right, 2}};
+  const NavProbeScore s = score_nav_probe(expert, pred, macro);
+  ASSERT_EQ(s.classes.size(), 10u);
+  EXPECT_EQ(s.classes[0], "stop");
+  EXPECT_EQ(s.classes[3], "move forward 75 cm");
+  EXPECT_EQ(s.count, 5);
+  EXPECT_EQ(s.correct, 2);
+  EXPECT_DOUBLE_EQ(s.accuracy(), 0.4);
+  EXPECT_DOUBLE_EQ(s.recall(0), 0.5);  // stop: one of two
+  EXPECT_DOUBLE_EQ(s.recall(3), 0.5);  // forward 75 cm: one of two (the other unparsed)
+  EXPECT_DOUBLE_EQ(s.recall(4), 0.0);  // left 15: predicted right 30
+  EXPECT_TRUE(std::isnan(s.recall(1)));  // no support
+  EXPECT_EQ(s.confusion[0][0], 1);
+  EXPECT_EQ(s.confusion[0][1], 1);   // stop predicted as forward 25 cm
+  EXPECT_EQ(s.confusion[3][3], 1);
+  EXPECT_EQ(s.confusion[3][10], 1);  // the "unparsed" column
+  EXPECT_EQ(s.confusion[4][8], 1);   // left 15 -> right 30 (stop, f1..f3, l1..l3, r1..r3)
+  EXPECT_EQ(s.support(0), 2);
+  const auto j = s.to_json();
+  EXPECT_EQ(j.at("columns").back(), "unparsed");
+  EXPECT_EQ(j.at("recall").at("stop"), 0.5);
+  EXPECT_TRUE(j.at("recall").at("move forward 25 cm").is_null());
+  EXPECT_EQ(j.at("support").at("move forward 75 cm"), 2);
+  EXPECT_EQ(j.at("confusion").size(), 10u);
+  EXPECT_THROW(score_nav_probe(expert, {}, macro), std::invalid_argument);
+  EXPECT_THROW(score_nav_probe({{A::move_forward, 4}}, {std::nullopt}, macro), std::invalid_argument);
+}
+
+TEST(Progress, ProbePanelIsAddedBelowTheLoss) {
+  const auto dir = std::filesystem::temp_directory_path() / ("train_units_probe_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  std::vector<nlohmann::json> recs;
+  for (int s = 1; s <= 10; ++s) recs.push_back({{"step", s}, {"loss", 5.0 / s}, {"ce", 1.0 / s}, {"mse", 0.5}});
+  plot_loss_curve(recs, (dir / "a.png").string(), 400, 300);
+  EXPECT_EQ(cv::imread((dir / "a.png").string()).rows, 300);  // no probes: the loss alone
+  recs.push_back({{"step", 5}, {"probe_train_acc", 0.4}, {"probe_heldout_acc", 0.3}});
+  recs.push_back({{"step", 10}, {"probe_train_acc", 0.6}, {"probe_heldout_acc", nullptr}});
+  plot_loss_curve(recs, (dir / "b.png").string(), 400, 300);
+  const cv::Mat img = cv::imread((dir / "b.png").string());
+  ASSERT_EQ(img.rows, 300 + 200);
+  int coloured = 0;  // the probe curves' pixels in the lower panel
+  for (int y = 300; y < img.rows; ++y)
+    for (int x = 0; x < img.cols; ++x) {
+      const auto p = img.at<cv::Vec3b>(y, x);
+      coloured += (p[0] != p[1] || p[1] != p[2]);
+    }
+  EXPECT_GT(coloured, 50);
   std::filesystem::remove_all(dir);
 }

@@ -77,6 +77,13 @@ void corpus_from_json(const json& j, data::CorpusConfig& c) {
   s.get("map_variant", variant);
   c.nav.map_variant = tasks::parse_map_variant(variant);
   c.statics.map_variant = c.nav.map_variant;
+  if (s.has("expert")) {
+    try {
+      c.nav.expert = data::expert_from_json(s.at("expert"));
+    } catch (const std::invalid_argument& e) {
+      throw TrainConfigError("config key 'corpus.build.expert': " + std::string(e.what()));
+    }
+  }
   s.finish();
   c.progress = false;
 }
@@ -101,7 +108,8 @@ json corpus_to_json(const data::CorpusConfig& c) {
               {"static_map_px", c.statics.map_px},
               {"qa_views", c.statics.qa_views},
               {"grounding_views", c.statics.grounding_views},
-              {"map_variant", tasks::map_variant_name(c.nav.map_variant)}};
+              {"map_variant", tasks::map_variant_name(c.nav.map_variant)},
+              {"expert", data::expert_json(c.nav.expert)}};
 }
 
 void diff_rec(const json& a, const json& b, const std::string& path, std::vector<std::string>& out) {
@@ -161,6 +169,21 @@ void TrainConfig::validate() const {
   if (!(vae.lr > 0)) fail("vae.lr", std::to_string(vae.lr), "must be > 0");
   if (nav.steps < 0) fail("nav.steps", std::to_string(nav.steps), "must be >= 0");
   if (joint.steps < 0) fail("joint.steps", std::to_string(joint.steps), "must be >= 0");
+  if (!(joint.lr > 0) && joint.lr != -1.0f)
+    fail("joint.lr", std::to_string(joint.lr), "must be > 0 (or -1: optim.lr)");
+  if (joint.warmup_steps < -1)
+    fail("joint.warmup_steps", std::to_string(joint.warmup_steps), "must be >= 0 (or -1: optim.warmup_steps)");
+  if (joint.continue_optimizer && nav.steps == 0)
+    fail("joint.continue_optimizer", "true", "needs a navigation stage to continue (nav.steps = 0)");
+  if (loss.length_reweight != "sqrt" && loss.length_reweight != "split" && loss.length_reweight != "none")
+    fail("loss.length_reweight", "\"" + loss.length_reweight + "\"", "known: \"sqrt\" (or true), \"split\", \"none\" (or false)");
+  if (eval.nav_probe_states < 0) fail("eval.nav_probe_states", std::to_string(eval.nav_probe_states), "must be >= 0");
+  if (eval.closed_loop_episodes < 0)
+    fail("eval.closed_loop_episodes", std::to_string(eval.closed_loop_episodes), "must be >= 0");
+  if (eval.closed_loop_scenes < 1)
+    fail("eval.closed_loop_scenes", std::to_string(eval.closed_loop_scenes), "must be >= 1");
+  if (eval.closed_loop_max_steps < 1)
+    fail("eval.closed_loop_max_steps", std::to_string(eval.closed_loop_max_steps), "must be >= 1");
   if (dagger.episodes < 0) fail("dagger.episodes", std::to_string(dagger.episodes), "must be >= 0");
   if (dagger.max_steps < 1) fail("dagger.max_steps", std::to_string(dagger.max_steps), "must be >= 1");
   if (dagger.beta < 0 || dagger.beta > 1) fail("dagger.beta", std::to_string(dagger.beta), "must be in [0, 1]");
@@ -237,7 +260,12 @@ TrainConfig TrainConfig::from_json(const json& j, const std::string& base_dir) {
     l.get("lambda_ce", c.loss.lambda_ce);
     l.get("lambda_map", c.loss.lambda_map);
     l.get("map_loss", c.loss.map_loss);
-    l.get("length_reweight", c.loss.length_reweight);
+    nlohmann::json rw = c.loss.length_reweight;
+    l.get("length_reweight", rw);
+    if (rw.is_boolean()) c.loss.length_reweight = rw.get<bool>() ? "sqrt" : "none";
+    else if (rw.is_string()) c.loss.length_reweight = rw.get<std::string>();
+    else throw TrainConfigError("config loss.length_reweight = " + rw.dump() +
+                                ": must be \"sqrt\" (or true), \"split\" or \"none\" (or false)");
     l.finish();
   }
   if (s.has("vae")) {
@@ -258,6 +286,9 @@ TrainConfig TrainConfig::from_json(const json& j, const std::string& base_dir) {
   if (s.has("joint")) {
     Section n(s.at("joint"), "joint");
     n.get("steps", c.joint.steps);
+    n.get("continue_optimizer", c.joint.continue_optimizer);
+    n.get("lr", c.joint.lr);
+    n.get("warmup_steps", c.joint.warmup_steps);
     n.finish();
   }
   if (s.has("dagger")) {
@@ -271,6 +302,15 @@ TrainConfig TrainConfig::from_json(const json& j, const std::string& base_dir) {
     d.get("record", c.dagger.record);
     d.get("share", c.dagger.share);
     d.finish();
+  }
+  if (s.has("eval")) {
+    Section e(s.at("eval"), "eval");
+    e.get("nav_probe_states", c.eval.nav_probe_states);
+    e.get("closed_loop_episodes", c.eval.closed_loop_episodes);
+    e.get("closed_loop_scenes", c.eval.closed_loop_scenes);
+    e.get("closed_loop_max_steps", c.eval.closed_loop_max_steps);
+    e.get("closed_loop_seed", c.eval.closed_loop_seed);
+    e.finish();
   }
   if (s.has("ablation")) {
     Section a(s.at("ablation"), "ablation");
@@ -333,7 +373,10 @@ json TrainConfig::to_json() const {
        {{"lambda_ce", loss.lambda_ce},
         {"lambda_map", loss.lambda_map},
         {"map_loss", loss.map_loss},
-        {"length_reweight", loss.length_reweight}}},
+        // true / false for "sqrt" / "none", as configs (and checkpoints) written before "split" say
+        {"length_reweight", loss.length_reweight == "sqrt"   ? nlohmann::json(true)
+                            : loss.length_reweight == "none" ? nlohmann::json(false)
+                                                             : nlohmann::json(loss.length_reweight)}}},
       {"vae",
        {{"steps", vae.steps},
         {"batch", vae.batch},
@@ -342,7 +385,11 @@ json TrainConfig::to_json() const {
         {"images", vae.images},
         {"groups", vae.groups}}},
       {"nav", {{"steps", nav.steps}}},
-      {"joint", {{"steps", joint.steps}}},
+      {"joint",
+       {{"steps", joint.steps},
+        {"continue_optimizer", joint.continue_optimizer},
+        {"lr", joint.lr},
+        {"warmup_steps", joint.warmup_steps}}},
       {"dagger",
        {{"episodes", dagger.episodes},
         {"max_steps", dagger.max_steps},
@@ -356,6 +403,12 @@ json TrainConfig::to_json() const {
        {{"gen_branch", ablation.gen_frozen ? "frozen" : "trainable"},
         {"mixture", ablation.mixture},
         {"weights", ablation.weights}}},
+      {"eval",
+       {{"nav_probe_states", eval.nav_probe_states},
+        {"closed_loop_episodes", eval.closed_loop_episodes},
+        {"closed_loop_scenes", eval.closed_loop_scenes},
+        {"closed_loop_max_steps", eval.closed_loop_max_steps},
+        {"closed_loop_seed", eval.closed_loop_seed}}},
       {"checkpoint_every", checkpoint_every},
       {"keep_checkpoints", keep_checkpoints},
       {"eval_every", eval_every},

@@ -23,6 +23,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <filesystem>
 #include <random>
 
@@ -181,10 +182,12 @@ DaggerReport run_dagger(const TrainConfig& cfg, const model::Bagel& policy, cons
       observe(sim.state());
     }
     if (expert.distance_to_goal(sim.state().position.head<2>()) <= goal.radius) ++rep.successes;
-    log << "\rdagger: episode " << (e + 1) << "/" << cfg.dagger.episodes << ", " << rep.errors << " relabelled"
-        << std::flush;
+    // Plain lines (about 20 per run), so a log file reads line by line.
+    const int every = std::max(1, cfg.dagger.episodes / 20);
+    if ((e + 1) % every == 0 || e + 1 == cfg.dagger.episodes)
+      log << "dagger: episode " << (e + 1) << "/" << cfg.dagger.episodes << ", " << rep.steps << " policy steps, "
+          << rep.errors << " relabelled, " << rep.successes << " stopped at the goal" << std::endl;
   }
-  log << "\n";
   rep.examples = writer.count();
   writer.finish();
   data::write_manifest(out_dir, {data::ShardSummary{shard_name, rep.examples, task_index}},

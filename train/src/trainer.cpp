@@ -8,6 +8,7 @@
 #include "insightmap/tasks/packed_adapter.hpp"
 
 #include <omp.h>
+#include <unistd.h>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -37,6 +38,8 @@ volatile std::sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
 
 const std::vector<std::string> kStages = {"vae", "nav", "dagger", "joint"};
+// Config keys --resume does not compare: where files go, speed, logging and measurements.
+const char* const kNotFingerprinted[] = {"output", "threads", "log_every", "keep_checkpoints", "eval"};
 int stage_id(const std::string& s) {
   for (size_t i = 0; i < kStages.size(); ++i)
     if (kStages[i] == s) return static_cast<int>(i);
@@ -70,11 +73,23 @@ Trainer::Trainer(TrainConfig config, std::ostream& log, RunOptions options)
     resumed_ = load_checkpoint(opt_.resume);
     const json now = config_fingerprint();
     json then = resumed_->state.train_config;
-    for (const char* k : {"output", "threads", "log_every", "keep_checkpoints"}) then.erase(k);
+    // Read through today's parser, so keys added since the checkpoint was written take their
+    // defaults (which keep the old behaviour) instead of reading as a difference.
+    try {
+      then = TrainConfig::from_json(then).to_json();
+    } catch (const std::exception&) {
+      // not parseable any more: compared as stored, and the difference is listed below
+    }
+    for (const char* k : kNotFingerprinted) then.erase(k);
     if (then != now)
       throw CheckpointError("checkpoint '" + opt_.resume + "' was trained with a different config: " +
                             config_diff(then, now));
     state_ = resumed_->state;
+    // A stage-nav / stage-dagger checkpoint of a run whose joint stage continues the nav stage's
+    // optimiser carries that state in its moments.
+    if (cfg_.joint.continue_optimizer && state_.extra.contains("carry_optimizer_step"))
+      carry_ = OptimCarry{state_.extra.at("carry_optimizer_step").get<int>(), std::move(resumed_->exp_avg),
+                          std::move(resumed_->exp_avg_sq)};
   }
   prepare_corpus();
   prepare_model();
@@ -86,8 +101,12 @@ Trainer::~Trainer() = default;
 
 json Trainer::config_fingerprint() const {
   json j = cfg_.to_json();
-  for (const char* k : {"output", "threads", "log_every", "keep_checkpoints"}) j.erase(k);
+  for (const char* k : kNotFingerprinted) j.erase(k);
   return j;
+}
+
+bool Trainer::progress_tty() const {
+  return opt_.progress_tty < 0 ? ::isatty(STDERR_FILENO) != 0 : opt_.progress_tty > 0;
 }
 
 bool Trainer::stop_requested() const {
@@ -117,10 +136,21 @@ void Trainer::prepare_corpus() {
   // Held-out examples: those of validation scenes (split != train), in corpus order, round-robin
   // over the tasks so every metric gets examples.
   std::map<std::string, std::vector<std::size_t>> by_task;
+  std::vector<ProbeCandidate> probe_train, probe_heldout;
   for (std::size_t i = 0; i < corpus_->size(); ++i) {
     const json m = corpus_->get_meta(i);
-    if (m.value("split", std::string("train")) != "train") by_task[m.value("task", std::string("nav"))].push_back(i);
+    const bool train = m.value("split", std::string("train")) == "train";
+    const std::string task = m.value("task", std::string("nav"));
+    if (!train) by_task[task].push_back(i);
+    if (task == "nav") {
+      const json em = m.value("meta", json::object());
+      ProbeCandidate pc{i, em.is_object() ? em.value("episode_id", std::string()) : std::string(),
+                        em.is_object() ? em.value("step", 0) : 0};
+      (train ? probe_train : probe_heldout).push_back(std::move(pc));
+    }
   }
+  probe_train_ = select_probe_states(probe_train, cfg_.eval.nav_probe_states);
+  probe_heldout_ = select_probe_states(probe_heldout, cfg_.eval.nav_probe_states);
   for (std::size_t k = 0; heldout_.size() < static_cast<std::size_t>(cfg_.eval_examples); ++k) {
     bool any = false;
     for (auto& [t, v] : by_task)
@@ -214,8 +244,12 @@ void Trainer::write_checkpoint(const std::string& name, const AdamW* opt) {
   auto& d = Dist::get();
   if (d.is_root()) {
     const std::string dir = checkpoint_dir(name);
-    std::vector<float> empty(model_->params.total_floats(), 0.f);
-    save_checkpoint(dir, state_, opt ? opt->first_moment() : empty, opt ? opt->second_moment() : empty,
+    std::vector<float> empty;
+    const std::vector<float>*m = &empty, *v = &empty;
+    if (opt) m = &opt->first_moment(), v = &opt->second_moment();
+    else if (carry_ && state_.extra.contains("carry_optimizer_step")) m = &carry_->m, v = &carry_->v;
+    else empty.assign(model_->params.total_floats(), 0.f);
+    save_checkpoint(dir, state_, *m, *v,
                     [&](const std::string& tmp) {
                       model_->save(tmp);
                       vae_->save(tmp + "/ae.safetensors");
@@ -303,8 +337,9 @@ void Trainer::run_vae_stage() {
   if (pool.empty()) throw std::runtime_error("vae stage: the corpus has no training images");
   for (int id = 0; id < vae_->params().size(); ++id) vae_->params().set_trainable(id, true);
   model::VaeAdam adam(vae_->params(), cfg_.vae.lr);
-  ProgressBar bar(std::cerr, opt_.progress && d.is_root());
+  ProgressBar bar(std::cerr, opt_.progress && d.is_root(), progress_tty(), cfg_.log_every);
   bar.start("vae", cfg_.vae.steps, 0);
+  double img_window = 0, sec_window = 0;
   for (int step = 0; step < cfg_.vae.steps; ++step) {
     if (g_stop) {
       // A signal: the VAE stage is not resumable mid-way, so nothing is written; it restarts.
@@ -312,6 +347,7 @@ void Trainer::run_vae_stage() {
       log_ << "vae: interrupted at step " << step << " (the stage restarts on the next run)\n";
       return;
     }
+    const auto t_step = std::chrono::steady_clock::now();
     vae_->params().zero_grad();
     double sums[3] = {0, 0, 0};
     for (int b = 0; b < cfg_.vae.batch; ++b) {
@@ -328,12 +364,20 @@ void Trainer::run_vae_stage() {
     d.allreduce_sum(vae_->params().grads().data(), vae_->params().grads().size());
     d.allreduce_sum(sums, 3);
     adam.step();
+    const double step_sec = seconds_since(t_step);
+    img_window += cfg_.vae.batch;  // images of the step over all ranks
+    sec_window += step_sec;
     if (d.is_root()) {
-      bar.update(step + 1, sums[0], sums[1], sums[2], 0);
-      if ((step + 1) % cfg_.log_every == 0 || step + 1 == cfg_.vae.steps)
+      bar.update(step + 1, {{"loss", sums[0]}, {"recon", sums[1]}, {"kl", sums[2]}},
+                 img_window / std::max(1e-9, sec_window), "img/s");
+      if ((step + 1) % cfg_.log_every == 0 || step + 1 == cfg_.vae.steps) {
         metrics_->write({{"stage", "vae"}, {"vae_step", step + 1}, {"step", state_.global_step},
                          {"vae_loss", sums[0]}, {"vae_recon", sums[1]}, {"vae_kl", sums[2]},
+                         {"images", cfg_.vae.batch}, {"step_seconds", step_sec},
+                         {"images_per_s", cfg_.vae.batch / std::max(1e-9, step_sec)},
                          {"seconds", seconds_since(t0)}});
+        img_window = sec_window = 0;
+      }
     }
   }
   bar.finish();
@@ -375,8 +419,20 @@ void Trainer::run_train_stage(const std::string& stage, int steps) {
     stream.set_state(resumed_->state.stream);
     opt.set_state(resumed_->state.optimizer_step, std::move(resumed_->exp_avg), std::move(resumed_->exp_avg_sq));
     resumed_.reset();
+  } else if (stage == "joint" && cfg_.joint.continue_optimizer) {
+    if (!carry_)
+      throw std::runtime_error("joint.continue_optimizer: no nav-stage optimiser state to continue (resume from the "
+                               "run's stage-nav or stage-dagger checkpoint, or run the nav stage)");
+    opt.set_state(carry_->t, std::move(carry_->m), std::move(carry_->v));
+    if (d.is_root())
+      log_ << "joint: continuing the nav stage's AdamW (t = " << carry_->t << "), peak lr "
+           << cfg_.joint.peak_lr(cfg_.optim) << ", warm-up " << cfg_.joint.warmup(cfg_.optim) << " steps\n";
   }
-  ProgressBar bar(std::cerr, opt_.progress && d.is_root());
+  if (stage == "joint") {
+    carry_.reset();
+    state_.extra.erase("carry_optimizer_step");
+  }
+  ProgressBar bar(std::cerr, opt_.progress && d.is_root(), progress_tty(), cfg_.log_every);
   bar.start(stage, steps, state_.stage_step);
   double tok_window = 0, sec_window = 0;
   while (state_.stage_step < steps) {
@@ -389,7 +445,8 @@ void Trainer::run_train_stage(const std::string& stage, int steps) {
     tok_window += s.tokens;
     sec_window += s.seconds;
     if (d.is_root()) {
-      bar.update(state_.stage_step, s.loss, s.ce, s.mse, tok_window / std::max(1e-9, sec_window));
+      bar.update(state_.stage_step, {{"loss", s.loss}, {"ce", s.ce}, {"map", s.mse}},
+                 tok_window / std::max(1e-9, sec_window), "tok/s");
       if (state_.stage_step % cfg_.log_every == 0 || state_.stage_step == steps) {
         metrics_->write({{"stage", stage}, {"stage_step", state_.stage_step}, {"step", state_.global_step},
                          {"lr", opt.config().lr}, {"loss", s.loss}, {"ce", s.ce}, {"mse", s.mse},
@@ -400,21 +457,25 @@ void Trainer::run_train_stage(const std::string& stage, int steps) {
       }
     }
     const bool last = state_.stage_step == steps;
-    if (cfg_.eval_every > 0 && (state_.stage_step % cfg_.eval_every == 0 || last) && !heldout_.empty()) {
-      if (d.is_root()) {
-        const auto t0 = std::chrono::steady_clock::now();
-        EvalResult e = evaluate(cfg_.eval_examples);
-        json rec = e.to_json();
-        rec["stage"] = stage;
-        rec["step"] = state_.global_step;
-        rec["eval_seconds"] = seconds_since(t0);
-        metrics_->write(rec);
-      }
+    if ((cfg_.eval_every > 0 && state_.stage_step % cfg_.eval_every == 0) || last) {
+      if (d.is_root()) evaluate_and_log(stage, bar);
       d.barrier();
     }
     if (last) {
       state_.stages_done.push_back(stage);
+      if (stage == "nav" && cfg_.joint.continue_optimizer) {
+        // Kept for the joint stage, and in stage-nav / stage-dagger for a resume between them.
+        carry_ = OptimCarry{opt.steps(), opt.first_moment(), opt.second_moment()};
+        state_.extra["carry_optimizer_step"] = opt.steps();
+      }
       write_checkpoint("stage-" + stage, &opt);
+      if (cfg_.eval.closed_loop_episodes > 0) {
+        if (d.is_root()) {
+          bar.finish();
+          closed_loop_eval(stage, checkpoint_dir("stage-" + stage));
+        }
+        d.barrier();
+      }
     } else if (state_.stage_step % cfg_.checkpoint_every == 0 || stop_requested()) {
       std::ostringstream name;
       name << "step-" << std::setw(7) << std::setfill('0') << state_.global_step;
@@ -429,7 +490,10 @@ StepStats Trainer::train_step(MixtureStream& stream, int sid, int stage_step, in
   auto& d = Dist::get();
   const auto t0 = std::chrono::steady_clock::now();
   const int M = cfg_.batch.accum * d.world();
-  opt.config().lr = lr_at(stage_step, total_steps, cfg_.optim.lr, cfg_.optim.warmup_steps, cfg_.optim.min_lr_ratio);
+  const bool joint = kStages[static_cast<std::size_t>(sid)] == "joint";
+  const float peak = joint ? cfg_.joint.peak_lr(cfg_.optim) : cfg_.optim.lr;
+  const int warmup = joint ? cfg_.joint.warmup(cfg_.optim) : cfg_.optim.warmup_steps;
+  opt.config().lr = lr_at(stage_step, total_steps, peak, warmup, cfg_.optim.min_lr_ratio);
   model_->params.zero_grad();
   tasks::ModelInputs inputs{&bagel_cfg_, tok_.get(), vae_.get()};
   model::LossConfig lc{cfg_.loss.lambda_ce / static_cast<float>(M), cfg_.loss.lambda_map / static_cast<float>(M)};
@@ -461,8 +525,10 @@ StepStats Trainer::train_step(MixtureStream& stream, int sid, int stage_step, in
     tasks::AdapterOptions ao;
     ao.seed = mix_seed(mix_seed(cfg_.seed, 1000 + static_cast<std::uint64_t>(sid)),
                        static_cast<std::uint64_t>(stage_step) * 4096 + static_cast<std::uint64_t>(j));
-    const model::PackedBatch pb = tasks::to_packed(
-        ptrs, inputs, cfg_.loss.length_reweight ? model::CeWeighting::LengthReweight : model::CeWeighting::Mean, ao);
+    model::PackedBatch pb = tasks::to_packed(
+        ptrs, inputs, cfg_.loss.length_reweight == "sqrt" ? model::CeWeighting::LengthReweight : model::CeWeighting::Mean,
+        ao);
+    if (cfg_.loss.length_reweight == "split") share_ce_weight_per_split(pb, ptrs, inputs);
     model::TrainState& st = step_state_;
     if (!st.dec.arena.planned())
       model_->decoder.plan_activations(st.dec, std::max(static_cast<int>(cfg_.batch.token_budget), pb.seq_len));

@@ -55,7 +55,14 @@ struct LossSettings {
   float lambda_ce = 3.0f;       // paper default
   float lambda_map = 1.0f;      // paper default
   bool map_loss = true;         // false: target maps are dropped from the contexts (A2)
-  bool length_reweight = true;  // CE length reweighting (BAGEL ce_loss_reweighting); false = mean
+  // CE token weights of the loss text splits (the CE term is sum(w ce) / sum(w) over a micro-batch):
+  //   "sqrt"  (JSON true too; the default) BAGEL's ce_loss_reweighting: 1/sqrt(n) per token of a
+  //           split with n label tokens, so a split weighs sqrt(n): a 2-token "stop" answer weighs
+  //           sqrt(2) against sqrt(7) for a move answer
+  //   "split" every answer split's tokens share a total weight of 1 (1/n each): every decision
+  //           (stop included) counts the same, whatever its length
+  //   "none"  (JSON false too) every token weighs 1: the plain mean
+  std::string length_reweight = "sqrt";
 };
 
 struct VaeStageConfig {
@@ -69,6 +76,32 @@ struct VaeStageConfig {
 
 struct StageSteps {
   int steps = 0;                // optimiser steps of the stage (0: skip)
+};
+
+// The joint stage: its steps and how its optimiser starts.
+struct JointStage : StageSteps {
+  // true: continue the navigation stage's AdamW (moments and step count t) instead of a fresh one,
+  // so the mixture switch does not re-estimate the moments from zero at a high learning rate.
+  bool continue_optimizer = false;
+  float lr = -1.0f;             // peak learning rate of the stage; -1: optim.lr
+  int warmup_steps = -1;        // linear warm-up of the stage; -1: optim.warmup_steps
+  float peak_lr(const OptimConfig& o) const { return lr < 0 ? o.lr : lr; }
+  int warmup(const OptimConfig& o) const { return warmup_steps < 0 ? o.warmup_steps : warmup_steps; }
+};
+
+// Measurements of the periodic / stage-end evaluation (they never change what is trained, so
+// --resume ignores this section).
+struct EvalSettings {
+  // Navigation probes: this many navigation states of the training split and as many held-out
+  // (validation scenes), spread over episodes (select_probe_states), decoded greedily through the
+  // serving path; exact macro-action accuracy, per-class recall, confusion matrix. 0: no probes.
+  int nav_probe_states = 8;
+  // Closed loop at the end of the nav and joint stages: this many val_unseen episodes run by
+  // eval::run_harness (SR, SPL, OS, NE, collisions per episode). 0: off.
+  int closed_loop_episodes = 0;
+  int closed_loop_scenes = 4;       // val_unseen scenes they are spread over
+  int closed_loop_max_steps = 500;  // low-level step limit per episode (VLN-CE's 500)
+  std::uint64_t closed_loop_seed = 7;  // the benchmark stream (insightmap-eval's --seed)
 };
 
 struct DaggerConfig {
@@ -112,9 +145,11 @@ struct TrainConfig {
   BatchConfig batch;
   LossSettings loss;
   VaeStageConfig vae;
-  StageSteps nav, joint;
+  StageSteps nav;
+  JointStage joint;
   DaggerConfig dagger;
   AblationConfig ablation;
+  EvalSettings eval;
   int checkpoint_every = 100;   // optimiser steps; a checkpoint is also written at every stage end
   int keep_checkpoints = 2;     // older step checkpoints are deleted
   int eval_every = 100;         // optimiser steps (0: only at stage ends)

@@ -17,11 +17,13 @@
 #include "insightmap/train/config.hpp"
 #include "insightmap/train/mixture.hpp"
 #include "insightmap/train/optim.hpp"
+#include "insightmap/train/probe.hpp"
 
 #include "insightmap/data/shard.hpp"
 #include "insightmap/model/bagel.hpp"
 #include "insightmap/model/tokenizer.hpp"
 #include "insightmap/model/vae.hpp"
+#include "insightmap/tasks/packed_adapter.hpp"
 
 #include <memory>
 #include <optional>
@@ -35,6 +37,8 @@ struct RunOptions {
   long max_steps = -1;      // bounded mode: stop after this many optimiser steps in this invocation
                             // (a checkpoint is written there), counted over all stages
   bool progress = true;     // progress bar on stderr (rank 0)
+  int progress_tty = -1;    // -1: redraw with '\r' iff stderr is a terminal; 0: plain lines every
+                            // log_every steps; 1: always redraw
 };
 
 struct StepStats {
@@ -64,6 +68,12 @@ class Trainer {
   // (blank map), laid out by data::to_context (map targets dropped when map_loss is off).
   tasks::Context context_of(const data::Example& ex) const;
   EvalResult evaluate(int count);
+  // The navigation probes' states (corpus indices, select_probe_states over the training split and
+  // the held-out split, eval.nav_probe_states each) and one probe over a list of them: greedy
+  // decoding through the serving path, exact macro-action match, per class and confusion matrix.
+  const std::vector<std::size_t>& probe_train_states() const { return probe_train_; }
+  const std::vector<std::size_t>& probe_heldout_states() const { return probe_heldout_; }
+  NavProbeScore probe(const std::vector<std::size_t>& states);
 
  private:
   void prepare_corpus();
@@ -72,11 +82,15 @@ class Trainer {
   void run_train_stage(const std::string& stage, int steps);
   void run_dagger_stage();
   StepStats train_step(MixtureStream& stream, int stage_id, int stage_step, int total_steps, AdamW& opt);
+  void evaluate_and_log(const std::string& stage, class ProgressBar& bar);
+  void closed_loop_eval(const std::string& stage, const std::string& checkpoint);
+  std::string decode_answer(const tasks::Context& c, int max_new_tokens) const;
   void write_checkpoint(const std::string& name, const AdamW* opt);
   std::string checkpoint_dir(const std::string& name) const;
   data::Example load_item(const ItemRef& r) const;
   nlohmann::json config_fingerprint() const;
   bool stop_requested() const;
+  bool progress_tty() const;
 
   TrainConfig cfg_;
   std::ostream& log_;
@@ -96,8 +110,24 @@ class Trainer {
   long steps_this_run_ = 0;
   std::string last_checkpoint_;
   std::vector<std::size_t> heldout_;
+  std::vector<std::size_t> probe_train_, probe_heldout_;
+  // The nav stage's AdamW state (t, moments) while the joint stage is to continue it
+  // (joint.continue_optimizer): from the stage's end in this run, or from a stage-nav / stage-dagger
+  // checkpoint that carries it (trainer_state extra "carry_optimizer_step").
+  struct OptimCarry {
+    int t = 0;
+    std::vector<float> m, v;
+  };
+  std::optional<OptimCarry> carry_;
   std::unique_ptr<class MetricsLog> metrics_;
 };
+
+// loss.length_reweight = "split": divides the CE weight of every loss text split's tokens by their
+// count, so each split's tokens share its segment weight (1 unless the layout sets one). `b` must
+// be tasks::to_packed(contexts, in, model::CeWeighting::Mean). Throws std::logic_error when the
+// splits of `contexts` do not account for every CE token of `b`.
+void share_ce_weight_per_split(model::PackedBatch& b, const std::vector<const tasks::Context*>& contexts,
+                               const tasks::ModelInputs& in);
 
 // DAgger (paper Sec. 5): rolls `policy` out on the training scenes of `cfg.dagger`, and wherever
 // its macro-action differs from the expert's from the same state, records the example relabelled
