@@ -113,7 +113,7 @@ DaggerReport run_dagger(const TrainConfig& cfg, const model::Bagel& policy, cons
     traj.push_back(sim.state().position.head<2>());
     observe(sim.state());
     const tasks::HistorySamplerConfig hc{nc.max_history_views, nc.history_gamma};
-    bool stopped = false;
+    bool stopped = false, policy_stopped = false;
     for (int t = 0; t < cfg.dagger.max_steps && !stopped; ++t) {
       const spatial::AgentState now = sim.state();
       data::Example ex;
@@ -173,6 +173,7 @@ DaggerReport run_dagger(const TrainConfig& cfg, const model::Bagel& policy, cons
       const tasks::MacroAction act = (!parsed.ok || u < cfg.dagger.beta) ? want : parsed.action;
       if (act.type == spatial::Action::stop) {
         stopped = true;
+        policy_stopped = parsed.ok && parsed.action.type == spatial::Action::stop;
         break;
       }
       for (int k = 0; k < act.steps; ++k) {
@@ -181,7 +182,9 @@ DaggerReport run_dagger(const TrainConfig& cfg, const model::Bagel& policy, cons
       }
       observe(sim.state());
     }
-    if (expert.distance_to_goal(sim.state().position.head<2>()) <= goal.radius) ++rep.successes;
+    // A success is the policy's own STOP within the goal radius (as SR counts it): reaching the
+    // goal without stopping, or stopping because the expert's action was executed, is not one.
+    if (policy_stopped && expert.distance_to_goal(sim.state().position.head<2>()) <= goal.radius) ++rep.successes;
     // Plain lines (about 20 per run), so a log file reads line by line.
     const int every = std::max(1, cfg.dagger.episodes / 20);
     if ((e + 1) % every == 0 || e + 1 == cfg.dagger.episodes)

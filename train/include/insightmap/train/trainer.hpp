@@ -135,6 +135,8 @@ void share_ce_weight_per_split(model::PackedBatch& b, const std::vector<const ta
 // executed (the expert's with probability beta). Writes a corpus directory `out_dir` and returns
 // how many examples it holds. Deterministic in cfg.dagger.seed.
 struct DaggerReport {
+  // successes: episodes ended by the POLICY's STOP within the goal radius (not the expert's STOP
+  // executed under beta, not passing through the goal)
   int episodes = 0, steps = 0, errors = 0, successes = 0;
   std::size_t examples = 0;
 };
