@@ -228,7 +228,8 @@ int replay_navigation(const spatial::Scene& scene, const spatial::Simulator& sim
       ex.view_poses.push_back(poses[static_cast<std::size_t>(s)]);
     }
     ex.current = obs[k].clone();
-    const tasks::MapSpec spec = tasks::map_spec(ex.views, config.map_variant);
+    tasks::MapSpec spec = tasks::map_spec(ex.views, config.map_variant);
+    if (config.map_variant == tasks::MapVariant::goal) spec.goal_world = ep.episode.goals[0].position;  // diagnostic
     ex.map = navigation_map(tsdf, states[k], traj_upto(m.first), spec, config);
     ex.action = m.action;
     // After the action: the next macro state (fuses o_{t+1}); STOP stays where it is.

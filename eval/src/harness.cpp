@@ -285,6 +285,7 @@ EpisodeRecord run_nav_episode(const BenchScene& bs, const data::NavEpisode& ep, 
   if (need_mem) {
     tasks::NavMemoryConfig mc = memory_config_for(config.nav);
     mem.emplace(mc);
+    if (mc.map_variant == tasks::MapVariant::goal) mem->set_goal(e.goals[0].position);  // diagnostic maps only
     mem->add_position(sim.state().position);
     mem->observe_in(sim, sim.state());
   }

@@ -14,6 +14,7 @@ const char* map_variant_name(MapVariant v) {
     case MapVariant::full: return "full";
     case MapVariant::unnumbered: return "unnumbered";
     case MapVariant::blank: return "blank";
+    case MapVariant::goal: return "goal";
   }
   return "?";
 }
@@ -22,7 +23,8 @@ MapVariant parse_map_variant(const std::string& name) {
   if (name == "full") return MapVariant::full;
   if (name == "unnumbered") return MapVariant::unnumbered;
   if (name == "blank") return MapVariant::blank;
-  throw std::invalid_argument("unknown map variant '" + name + "'; known: full, unnumbered, blank");
+  if (name == "goal") return MapVariant::goal;
+  throw std::invalid_argument("unknown map variant '" + name + "'; known: full, unnumbered, blank, goal");
 }
 
 namespace {

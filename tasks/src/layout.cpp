@@ -126,7 +126,7 @@ void check_map(const char* task, const MapImage& map, const std::vector<Labelled
                                 "' but TaskConfig::map_variant is '" + map_variant_name(config.map_variant) + "'");
   }
   std::vector<int> want;
-  if (map.variant == MapVariant::full) {
+  if (map.variant == MapVariant::full || map.variant == MapVariant::goal) {
     for (const LabelledView& v : views) want.push_back(v.label);
   }
   std::vector<int> drawn = map.drawn_labels;
@@ -197,7 +197,7 @@ MapSpec map_spec(const std::vector<LabelledView>& views, MapVariant variant) {
 
 std::vector<int> drawn_labels(const MapSpec& spec) {
   std::vector<int> out;
-  if (spec.variant == MapVariant::full) {
+  if (spec.variant == MapVariant::full || spec.variant == MapVariant::goal) {
     for (const MapMarker& m : spec.markers) out.push_back(m.label);
   }
   return out;

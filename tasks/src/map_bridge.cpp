@@ -1,5 +1,7 @@
 #include "insightmap/tasks/map_bridge.hpp"
 
+#include <stdexcept>
+
 namespace insightmap::tasks {
 
 spatial::MapVariant to_spatial(MapVariant v) {
@@ -7,6 +9,7 @@ spatial::MapVariant to_spatial(MapVariant v) {
     case MapVariant::full: return spatial::MapVariant::kFull;
     case MapVariant::unnumbered: return spatial::MapVariant::kUnnumbered;
     case MapVariant::blank: return spatial::MapVariant::kBlank;
+    case MapVariant::goal: return spatial::MapVariant::kGoal;
   }
   return spatial::MapVariant::kFull;
 }
@@ -20,6 +23,7 @@ spatial::MapOverlay map_overlay(const MapSpec& spec, const std::vector<Eigen::Ve
     o.labels.push_back(m.label);
   }
   o.agent = agent;
+  if (spec.variant == MapVariant::goal && spec.goal_world) o.goal = spec.goal_world->head<2>();
   if (target) {
     spatial::TargetBox box;
     box.centre = target->centre();
@@ -53,6 +57,12 @@ MapImage render_task_map(const spatial::TopDownMap& geometry, const spatial::Map
 MapImage render_navigation_map(const spatial::Tsdf& tsdf, const spatial::Pose2& agent, float floor_z,
                                const std::vector<Eigen::Vector2f>& trajectory, const MapSpec& spec,
                                const spatial::MapStyle& style) {
+  if (spec.variant == MapVariant::goal && !spec.goal_world) {
+    throw std::invalid_argument(
+        "render_navigation_map: map variant 'goal' is a diagnostic variant that needs the episode's goal "
+        "(MapSpec::goal_world; NavMemory::set_goal), and none was given. A server never knows the goal: serve a "
+        "checkpoint trained with map_variant 'full', 'unnumbered' or 'blank'");
+  }
   return wrap(spatial::render_local_map(tsdf, agent, floor_z, map_overlay(spec, trajectory, agent), to_spatial(spec.variant),
                                         style),
               spec);

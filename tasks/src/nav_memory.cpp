@@ -32,6 +32,7 @@ void NavMemory::reset() {
   states_.clear();
   poses_.clear();
   trajectory_.clear();
+  goal_.reset();
 }
 
 void NavMemory::observe(const cv::Mat& rgb, const cv::Mat& depth, const spatial::Intrinsics& intrinsics,
@@ -90,6 +91,11 @@ MapImage NavMemory::render_map(const MapSpec& spec) const {
   if (states_.empty()) throw std::logic_error("NavMemory::render_map: no observation yet (call observe first)");
   const spatial::AgentState& a = states_.back();
   const spatial::Pose2 pose{a.position.x(), a.position.y(), a.yaw};
+  if (spec.variant == MapVariant::goal && !spec.goal_world && goal_) {
+    MapSpec with_goal = spec;
+    with_goal.goal_world = goal_;
+    return render_navigation_map(*tsdf_, pose, a.position.z(), trajectory_, with_goal, config_.map_style);
+  }
   return render_navigation_map(*tsdf_, pose, a.position.z(), trajectory_, spec, config_.map_style);
 }
 

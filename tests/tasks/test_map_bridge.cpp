@@ -111,3 +111,48 @@ TEST(MapBridge, OverlayCarriesMarkersTrajectoryAgentAndTarget) {
   EXPECT_EQ(o.target->centre, Eigen::Vector3f(1.0f, 0.5f, 0.5f));
   EXPECT_EQ(o.target->size, Eigen::Vector3f(2.0f, 1.0f, 1.0f));
 }
+
+TEST(MapBridge, GoalVariantNeedsAndDrawsTheGoal) {
+  // The diagnostic variant: labels as full, the goal disc only when the spec carries a goal, and a
+  // navigation map without the goal refused (a server never knows it) naming the variant.
+  World w;
+  const auto v = views();
+  it::MapSpec spec = it::map_spec(v, it::MapVariant::goal);
+  EXPECT_EQ(it::drawn_labels(spec), (std::vector<int>{1, 2, 3}));
+  EXPECT_FALSE(it::map_overlay(spec).goal);
+  const auto no_goal = it::render_task_map(w.geometry, w.frame, spec, {}, std::nullopt, std::nullopt, w.style);
+  EXPECT_EQ(count_colour(no_goal.rgb, w.style.goal), 0);
+  spec.goal_world = Eigen::Vector3f(6.0f, 2.0f, 0.0f);
+  const auto goal = it::render_task_map(w.geometry, w.frame, spec, {}, std::nullopt, std::nullopt, w.style);
+  EXPECT_GT(count_colour(goal.rgb, w.style.goal), 20);
+  const Eigen::Vector2f gp = w.frame.to_pixel({6.0f, 2.0f});
+  const auto at = goal.rgb.at<cv::Vec3b>(static_cast<int>(gp.y()), static_cast<int>(gp.x()));
+  EXPECT_EQ(at, cv::Vec3b(w.style.goal[0], w.style.goal[1], w.style.goal[2]));
+  EXPECT_EQ(goal.drawn_labels, (std::vector<int>{1, 2, 3}));
+  EXPECT_FALSE(it::map_overlay(it::map_spec(v, it::MapVariant::full)).goal);  // full never draws it
+  it::MapSpec full_with_goal = it::map_spec(v, it::MapVariant::full);
+  full_with_goal.goal_world = spec.goal_world;
+  EXPECT_FALSE(it::map_overlay(full_with_goal).goal);
+  // The layout takes a goal map under map_variant goal only.
+  it::TaskConfig cfg;
+  EXPECT_THROW(it::layout_qa({{v, goal}, "where is the bed?"}, std::nullopt, cfg), std::invalid_argument);
+  cfg.map_variant = it::MapVariant::goal;
+  EXPECT_NO_THROW(it::layout_qa({{v, goal}, "where is the bed?"}, std::nullopt, cfg));
+  EXPECT_EQ(it::parse_map_variant("goal"), it::MapVariant::goal);
+  EXPECT_STREQ(it::map_variant_name(it::MapVariant::goal), "goal");
+  // Navigation: an empty TSDF is enough to exercise the check.
+  const sp::Tsdf tsdf(sp::TsdfConfig{});
+  sp::MapStyle nav;
+  nav.size_px = 112;
+  it::MapSpec nav_spec = it::map_spec(v, it::MapVariant::goal);
+  try {
+    it::render_navigation_map(tsdf, sp::Pose2{4.0f, 4.0f, 0.0f}, 0.0f, {}, nav_spec, nav);
+    FAIL() << "a goal navigation map without a goal was drawn";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("'goal'"), std::string::npos) << e.what();
+  }
+  nav_spec.goal_world = Eigen::Vector3f(6.0f, 4.0f, 0.0f);  // 2 m ahead: 14 px above the agent at 112 px
+  const auto m = it::render_navigation_map(tsdf, sp::Pose2{4.0f, 4.0f, 0.0f}, 0.0f, {}, nav_spec, nav);
+  ASSERT_EQ(m.rgb.rows, 112);
+  EXPECT_EQ(m.rgb.at<cv::Vec3b>(56 - 14, 56), cv::Vec3b(nav.goal[0], nav.goal[1], nav.goal[2]));
+}

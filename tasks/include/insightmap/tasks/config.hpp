@@ -16,8 +16,12 @@ namespace insightmap::tasks {
 //   full       scene/local geometry + numbered observation locations + trajectory + pose
 //   unnumbered the same without the location numbers
 //   blank      an empty canvas of the same size (same token count, no information)
-enum class MapVariant { full, unnumbered, blank };
-const char* map_variant_name(MapVariant v);           // "full", "unnumbered", "blank"
+//   goal       DIAGNOSTIC, never shipped (issue 17 ladder 4(b)): full plus the episode's goal as a
+//              disc on navigation maps (scene maps: as full). Needs the goal, so only the corpus
+//              and the evaluation harness can draw it; a server (which never knows the goal)
+//              refuses navigation with it (NavMemory::render_map throws).
+enum class MapVariant { full, unnumbered, blank, goal };
+const char* map_variant_name(MapVariant v);           // "full", "unnumbered", "blank", "goal"
 MapVariant parse_map_variant(const std::string& name); // throws naming the value and the choices
 
 struct ImageSize {

@@ -50,10 +50,13 @@ struct MapSpec {
   // One per view, in view order. The renderer draws them as numbered dots (full), as dots
   // without numbers (unnumbered) or not at all (blank).
   std::vector<MapMarker> markers;
+  // Variant goal only: the episode's goal (world), drawn as a disc on navigation maps. Required
+  // for a goal navigation map (render_navigation_map throws without it); ignored otherwise.
+  std::optional<Eigen::Vector3f> goal_world;
 };
 // The spec for these views: one marker per view with its label and position.
 MapSpec map_spec(const std::vector<LabelledView>& views, MapVariant variant);
-// The numbers a map drawn from `spec` shows: the markers' labels for full, none otherwise.
+// The numbers a map drawn from `spec` shows: the markers' labels for full and goal, none otherwise.
 std::vector<int> drawn_labels(const MapSpec& spec);
 
 // A rendered map and what it was drawn with.

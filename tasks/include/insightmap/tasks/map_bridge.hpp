@@ -32,11 +32,14 @@ MapImage render_task_map(const spatial::TopDownMap& geometry, const spatial::Map
                          const std::vector<Eigen::Vector2f>& trajectory, const std::optional<spatial::Pose2>& agent,
                          const std::optional<WorldBox>& target, const spatial::MapStyle& style);
 
-// Navigation local map around `agent` from the TSDF.
+// Navigation local map around `agent` from the TSDF. Variant goal draws spec.goal_world and
+// throws std::invalid_argument when it is unset (a goal map without a goal would silently be a
+// full map the model was never trained on).
 MapImage render_navigation_map(const spatial::Tsdf& tsdf, const spatial::Pose2& agent, float floor_z,
                                const std::vector<Eigen::Vector2f>& trajectory, const MapSpec& spec,
                                const spatial::MapStyle& style);
 // Full-scene map over [scene_min, scene_max] (world x-y) from the TSDF; `target` set -> m*.
+// Scene maps have no goal: variant goal draws them as full.
 MapImage render_scene_map(const spatial::Tsdf& tsdf, const Eigen::Vector2f& scene_min,
                           const Eigen::Vector2f& scene_max, float floor_z, const MapSpec& spec,
                           const spatial::MapStyle& style, const std::optional<WorldBox>& target = std::nullopt);

@@ -30,6 +30,7 @@
 #include <opencv2/core/mat.hpp>
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -52,8 +53,14 @@ class NavMemory {
   NavMemory& operator=(NavMemory&&) noexcept;
   ~NavMemory();
 
-  // Forgets everything (new episode / session) and starts an empty TSDF.
+  // Forgets everything (new episode / session, the goal included) and starts an empty TSDF.
   void reset();
+
+  // The episode's goal (world metres), for the diagnostic map variant goal only: render_map() and
+  // input() then draw it, as data::replay_navigation does. Only the evaluation harness knows it; a
+  // server never sets it, so a goal-variant memory without one throws at render_map().
+  void set_goal(const std::optional<Eigen::Vector3f>& goal_world) { goal_ = goal_world; }
+  const std::optional<Eigen::Vector3f>& goal() const { return goal_; }
 
   // One macro state's observation: rgb CV_8UC3 (RGB order), depth CV_32FC1 metres (0 = none) of
   // the same size, the camera intrinsics and pose, and the agent's floor state. Fuses the frame
@@ -79,7 +86,8 @@ class NavMemory {
   // observe().
   std::vector<LabelledView> history() const;
   // m for the current agent state, trajectory and TSDF, with the markers of `spec`. With the spec of
-  // step t after the state t+1 was observed this is the corpus' m_{t+1}.
+  // step t after the state t+1 was observed this is the corpus' m_{t+1}. Variant goal: a spec
+  // without goal_world takes set_goal()'s; with neither it throws std::invalid_argument.
   MapImage render_map(const MapSpec& spec) const;
   // The full navigation input of the current state (instruction q, H_t, o_t, m_t).
   NavigationInput input(const std::string& instruction) const;
@@ -93,6 +101,7 @@ class NavMemory {
   std::vector<spatial::AgentState> states_;
   std::vector<Eigen::Isometry3f> poses_;
   std::vector<Eigen::Vector2f> trajectory_;
+  std::optional<Eigen::Vector3f> goal_;
 };
 
 }  // namespace insightmap::tasks
