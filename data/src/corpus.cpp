@@ -87,7 +87,8 @@ nlohmann::json CorpusConfig::to_json() const {
            {{"view_px", statics.view_px}, {"render_px", statics.render_px}, {"map_px", statics.map_px},
             {"hfov_deg", statics.hfov_deg}, {"qa_views", statics.qa_views},
             {"grounding_views", statics.grounding_views}, {"candidate_spacing", statics.candidate_spacing},
-            {"candidate_yaws", statics.candidate_yaws}, {"surface_points", statics.surface_points},
+            {"candidate_yaws", statics.candidate_yaws}, {"coverage_voxel", statics.coverage_voxel},
+            {"coverage_stride", statics.coverage_stride}, {"coverage_range", statics.coverage_range},
             {"voxel_size", statics.voxel_size}, {"map_variant", tasks::map_variant_name(statics.map_variant)}}}};
 }
 
@@ -133,7 +134,9 @@ std::vector<std::string> apply_corpus_settings(const nlohmann::json& corpus_conf
   take(st, "static", "grounding_views", statics.grounding_views);
   take(st, "static", "candidate_spacing", statics.candidate_spacing);
   take(st, "static", "candidate_yaws", statics.candidate_yaws);
-  take(st, "static", "surface_points", statics.surface_points);
+  take(st, "static", "coverage_voxel", statics.coverage_voxel);
+  take(st, "static", "coverage_stride", statics.coverage_stride);
+  take(st, "static", "coverage_range", statics.coverage_range);
   take(st, "static", "voxel_size", statics.voxel_size);
   take_variant(st, "static", statics.map_variant);
   nav.validate();
@@ -200,7 +203,7 @@ TaskCounts generate_scene(const SceneQuota& quota, const CorpusConfig& config,
   int static_quota = quota.qa + quota.sqa + quota.ground;
   if (static_quota > 0) {
     std::mt19937_64 rng(mix(base, 2));
-    const SceneViews sv = select_scene_views(scene, sim, config.statics, mix(base, 3));
+    const SceneViews sv = select_scene_views(scene, sim, config.statics);
     const tasks::MapImage qa_map = scene_map(sv, static_cast<int>(sv.views.size()), std::nullopt, config.statics);
     const int ng = std::min(config.statics.grounding_views, static_cast<int>(sv.views.size()));
     const tasks::MapImage ground_map = scene_map(sv, ng, std::nullopt, config.statics);

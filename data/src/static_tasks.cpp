@@ -9,8 +9,10 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
+#include <unordered_map>
 #include <set>
 #include <stdexcept>
 
@@ -71,48 +73,145 @@ void StaticConfig::validate() const {
   if (grounding_views < 1 || grounding_views > qa_views) bad("grounding_views", grounding_views, "must be in 1..qa_views");
   if (!(candidate_spacing >= 0.25f)) bad("candidate_spacing", candidate_spacing, "must be >= 0.25 m");
   if (candidate_yaws < 1 || candidate_yaws > 36) bad("candidate_yaws", candidate_yaws, "must be in 1..36");
-  if (surface_points < 100) bad("surface_points", surface_points, "must be >= 100");
+  if (!(coverage_voxel >= 0.02f && coverage_voxel <= 1.0f)) bad("coverage_voxel", coverage_voxel, "must be in [0.02, 1] m");
+  if (coverage_stride < 1 || coverage_stride > 64) bad("coverage_stride", coverage_stride, "must be in 1..64");
+  if (!(coverage_range > 0.0f)) bad("coverage_range", coverage_range, "must be > 0 m");
   if (!(voxel_size >= 0.02f && voxel_size <= 0.5f)) bad("voxel_size", voxel_size, "must be in [0.02, 0.5] m");
   if (min_visible_pixels < 1) bad("min_visible_pixels", min_visible_pixels, "must be >= 1");
 }
 
-SceneViews select_scene_views(const spatial::Scene& scene, const spatial::Simulator& sim, const StaticConfig& config,
-                              std::uint64_t seed) {
+spatial::CoverageTable depth_coverage(const std::vector<SceneFrame>& frames, const StaticConfig& config) {
+  config.validate();
+  // Voxel keys packed into 64 bits, 21 bits per axis (+-2^20 voxels: +-100 km at 10 cm).
+  constexpr std::int64_t kOffset = std::int64_t{1} << 20;
+  auto key_of = [&](const Eigen::Vector3f& p) {
+    const Eigen::Vector3f q = p / config.coverage_voxel;
+    std::uint64_t k = 0;
+    for (int a = 0; a < 3; ++a) {
+      const std::int64_t i = static_cast<std::int64_t>(std::floor(q[a])) + kOffset;
+      k = (k << 21) | static_cast<std::uint64_t>(std::clamp<std::int64_t>(i, 0, (kOffset << 1) - 1));
+    }
+    return k;
+  };
+  spatial::CoverageTable table;
+  table.seen.resize(frames.size());
+  std::unordered_map<std::uint64_t, std::uint32_t> index;
+  for (std::size_t v = 0; v < frames.size(); ++v) {
+    const SceneFrame& f = frames[v];
+    const std::string name = "scene frame " + std::to_string(v);
+    if (f.rgb.empty() || f.rgb.type() != CV_8UC3)
+      throw std::invalid_argument(name + ": rgb must be a non-empty CV_8UC3 image");
+    if (f.depth.type() != CV_32FC1 || f.depth.size() != f.rgb.size())
+      throw std::invalid_argument(name + ": depth must be CV_32FC1 of the rgb's size " + std::to_string(f.rgb.cols) +
+                                  "x" + std::to_string(f.rgb.rows) + ", got " + std::to_string(f.depth.cols) + "x" +
+                                  std::to_string(f.depth.rows));
+    if (f.intrinsics.width != f.rgb.cols || f.intrinsics.height != f.rgb.rows)
+      throw std::invalid_argument(name + ": intrinsics are " + std::to_string(f.intrinsics.width) + "x" +
+                                  std::to_string(f.intrinsics.height) + " but the images are " +
+                                  std::to_string(f.rgb.cols) + "x" + std::to_string(f.rgb.rows));
+    f.intrinsics.validate();
+    std::vector<std::uint32_t> seen;
+    for (int y = 0; y < f.depth.rows; y += config.coverage_stride) {
+      const float* row = f.depth.ptr<float>(y);
+      for (int x = 0; x < f.depth.cols; x += config.coverage_stride) {
+        const float d = row[x];
+        if (!(d > 0.0f && d <= config.coverage_range)) continue;  // no return, or too far to count
+        const Eigen::Vector3f p_cam((static_cast<float>(x) - f.intrinsics.cx) / f.intrinsics.fx * d,
+                                    (static_cast<float>(y) - f.intrinsics.cy) / f.intrinsics.fy * d, d);
+        const Eigen::Vector3f p_world = f.T_world_cam * p_cam;
+        const auto [it, fresh] = index.emplace(key_of(p_world), static_cast<std::uint32_t>(table.points.size()));
+        if (fresh)
+          table.points.push_back((p_world / config.coverage_voxel).array().floor().matrix() * config.coverage_voxel +
+                                 Eigen::Vector3f::Constant(0.5f * config.coverage_voxel));
+        seen.push_back(it->second);
+      }
+    }
+    std::sort(seen.begin(), seen.end());
+    seen.erase(std::unique(seen.begin(), seen.end()), seen.end());
+    table.seen[v] = std::move(seen);
+  }
+  return table;
+}
+
+SceneViews build_scene_views(const std::vector<SceneFrame>& frames, const StaticConfig& config, float floor_z) {
+  if (frames.empty()) throw std::invalid_argument("scene builder: no views");
+  const spatial::CoverageTable table = depth_coverage(frames, config);
+  std::vector<spatial::CandidateView> cands(frames.size());
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const Eigen::Isometry3f& T = frames[i].T_world_cam;
+    const Eigen::Vector3f fwd = T.rotation() * Eigen::Vector3f::UnitZ();
+    cands[i].T_world_cam = T;
+    cands[i].position = Eigen::Vector3f(T.translation().x(), T.translation().y(), floor_z);
+    cands[i].yaw = std::atan2(fwd.y(), fwd.x());
+  }
+  const spatial::ViewSelection sel = spatial::select_views(table, cands, config.qa_views);
+  if (sel.views.empty())
+    throw std::invalid_argument("scene builder: none of the " + std::to_string(frames.size()) +
+                                " views has depth in (0, " + std::to_string(config.coverage_range) + "] m");
+  SceneViews sv;
+  sv.coverage = sel.coverage;
+  sv.floor_z = floor_z;
+  sv.tsdf = std::make_shared<spatial::Tsdf>(corpus_tsdf_config(config.voxel_size));
+  for (std::size_t k = 0; k < sel.indices.size(); ++k) {
+    const auto i = static_cast<std::size_t>(sel.indices[k]);
+    const SceneFrame& f = frames[i];
+    sv.tsdf->integrate(f.depth, f.rgb, f.intrinsics, f.T_world_cam);
+    tasks::LabelledView lv;
+    cv::resize(f.rgb, lv.rgb, cv::Size(config.view_px, config.view_px), 0, 0, cv::INTER_AREA);
+    lv.label = static_cast<int>(k) + 1;
+    lv.position_world = cands[i].position;
+    lv.yaw = cands[i].yaw;
+    sv.views.push_back(lv);
+    sv.poses.push_back(f.T_world_cam);
+    sv.frame_indices.push_back(sel.indices[k]);
+  }
+  // The map spans what the chosen views fused (a robot's upload has no mesh to take bounds from).
+  const auto [lo, hi] = sv.tsdf->bounds();
+  if (!(hi.x() > lo.x() && hi.y() > lo.y()))
+    throw std::invalid_argument("scene builder: the " + std::to_string(sv.views.size()) +
+                                " selected views fused no surface (TSDF bounds are empty)");
+  sv.scene_min = lo.head<2>();
+  sv.scene_max = hi.head<2>();
+  return sv;
+}
+
+std::vector<SceneFrame> render_candidate_frames(const spatial::Simulator& sim, const StaticConfig& config,
+                                                std::vector<cv::Mat>* instance) {
   config.validate();
   spatial::CandidateConfig cc;
   cc.spacing = config.candidate_spacing;
   cc.yaws = config.candidate_yaws;
   cc.camera_height = sim.config().camera_height;
   const auto cands = spatial::candidate_views(sim.navgrid(), cc);
-  if (cands.empty()) throw std::runtime_error("scene " + scene.id + ": no candidate views on the navigation grid");
+  if (cands.empty()) throw std::runtime_error("no candidate views on the navigation grid");
   const auto intr = spatial::CameraIntrinsics::from_hfov(config.render_px, config.render_px, config.hfov_deg);
-  spatial::CoverageConfig cov;
-  cov.surface_points = config.surface_points;
-  cov.seed = seed;
-  const spatial::CoverageTable table = spatial::compute_coverage(sim.renderer().raycaster(), cands, intr, cov);
-  const spatial::ViewSelection sel = spatial::select_views(table, cands, config.qa_views);
-  SceneViews sv;
-  sv.coverage = sel.coverage;
-  sv.floor_z = sim.navgrid().floor_z();
-  sv.tsdf = std::make_shared<spatial::Tsdf>(corpus_tsdf_config(config.voxel_size));
   std::vector<Eigen::Isometry3f> poses;
-  for (const auto& v : sel.views) poses.push_back(v.T_world_cam);
-  const std::vector<spatial::RgbdFrame> frames = sim.renderer().render(poses, intr);
-  for (std::size_t i = 0; i < frames.size(); ++i) {
-    sv.tsdf->integrate(frames[i].depth, frames[i].rgb, spatial::intrinsics_from(intr), poses[i]);
-    tasks::LabelledView lv;
-    cv::resize(frames[i].rgb, lv.rgb, cv::Size(config.view_px, config.view_px), 0, 0, cv::INTER_AREA);
-    lv.label = static_cast<int>(i) + 1;
-    lv.position_world = sel.views[i].position;
-    lv.yaw = sel.views[i].yaw;
-    sv.views.push_back(lv);
-    sv.poses.push_back(poses[i]);
-    sv.instance.push_back(frames[i].instance);
+  for (const auto& c : cands) poses.push_back(c.T_world_cam);
+  std::vector<spatial::RgbdFrame> rendered = sim.renderer().render(poses, intr);
+  std::vector<SceneFrame> frames(rendered.size());
+  if (instance) instance->clear();
+  for (std::size_t i = 0; i < rendered.size(); ++i) {
+    frames[i].rgb = rendered[i].rgb;
+    frames[i].depth = rendered[i].depth;
+    frames[i].intrinsics = spatial::intrinsics_from(intr);
+    frames[i].T_world_cam = poses[i];
+    if (instance) instance->push_back(rendered[i].instance);
   }
-  const Eigen::AlignedBox3f b = scene.bounds();
-  sv.scene_min = b.min().head<2>();
-  sv.scene_max = b.max().head<2>();
-  return sv;
+  return frames;
+}
+
+SceneViews select_scene_views(const spatial::Scene& scene, const spatial::Simulator& sim, const StaticConfig& config) {
+  try {
+    std::vector<cv::Mat> instance;
+    const std::vector<SceneFrame> frames = render_candidate_frames(sim, config, &instance);
+    SceneViews sv = build_scene_views(frames, config, sim.navgrid().floor_z());
+    for (int i : sv.frame_indices) sv.instance.push_back(instance[static_cast<std::size_t>(i)]);
+    return sv;
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument("scene " + scene.id + ": " + e.what());
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error("scene " + scene.id + ": " + e.what());
+  }
 }
 
 tasks::MapImage scene_map(const SceneViews& sv, int num_views, const std::optional<tasks::WorldBox>& target,

@@ -234,7 +234,7 @@ BenchScene make_bench_scene(std::uint64_t seed, int episodes, int questions, con
                                              config.tasks.count(tasks::TaskKind::situated_qa) ||
                                              config.tasks.count(tasks::TaskKind::grounding));
   if (want_static) {
-    const data::SceneViews sv = data::select_scene_views(*bs.scene, *bs.sim, config.statics, harness_mix(base, 3));
+    const data::SceneViews sv = data::select_scene_views(*bs.scene, *bs.sim, config.statics);
     std::mt19937_64 rng(harness_mix(base, 2));
     auto into = [](std::vector<data::Example>& v) { return [&v](data::Example&& ex) { v.push_back(std::move(ex)); }; };
     if (config.tasks.count(tasks::TaskKind::grounding)) {

@@ -1,6 +1,8 @@
 // BagelEngine: the Engine of engine.hpp over a loaded BAGEL checkpoint (see bagel_engine.hpp).
 #include "insightmap/server/bagel_engine.hpp"
 
+#include "insightmap/server/sessions.hpp"
+
 #include "insightmap/model/bagel.hpp"
 #include "insightmap/model/inference.hpp"
 #include "insightmap/model/patchify.hpp"
@@ -72,8 +74,9 @@ it::LabelledView labelled(const View& v) {
   return l;
 }
 
-// The map a context names: the server-drawn image, said to show exactly the views' labels (the
-// server draws the numbers of the views it hands over) in the checkpoint's map variant.
+// The local map a navigation context names: the session-drawn image, said to show exactly the
+// history views' labels (the session draws the numbers of the views it hands over) in the
+// checkpoint's map variant.
 it::MapImage map_image(const cv::Mat& rgb, const std::vector<it::LabelledView>& views, it::MapVariant variant) {
   it::MapImage m;
   m.rgb = rgb;
@@ -298,22 +301,20 @@ class BagelEngine final : public Engine {
       }
       return c;
     }
-    if (!r.scene) throw std::invalid_argument("scene request without a scene");
-    it::SceneInput sc;
-    for (const auto& v : r.scene->views) sc.views.push_back(labelled(v));
-    sc.map = map_image(r.scene->map_rgb, sc.views, task_.map_variant);
-    if (r.task == Task::qa) return it::layout_qa({sc, r.text}, std::nullopt, task_);
-    if (r.task == Task::sqa) return it::layout_situated_qa({sc, r.situation, r.text}, std::nullopt, task_);
-    return it::layout_grounding({sc, r.text}, std::nullopt, task_);
+    // Scenes: the views and maps the shared scene builder made, as the corpus' examples hold them
+    // (the layout refuses a map variant other than the checkpoint's, naming both).
+    return scene_request_context(r, task_);
   }
 
   void ground(ModelResult& m, const ModelRequest& r) const {
+    // Grounding sees the scene's first ground.views.size() views (labels 1..n, views' prefix).
     const auto& views = r.scene->views;
-    const it::GroundingParse g = it::parse_grounding(m.text, {static_cast<int>(views.size())});
+    const std::size_t shown = std::min(views.size(), r.scene->ground.views.size());
+    const it::GroundingParse g = it::parse_grounding(m.text, {static_cast<int>(shown)});
     if (!g.ok) return;  // box_ok stays false: the endpoint answers with the model's text
     std::size_t idx = 0;
-    while (idx < views.size() && views[idx].label != g.box.frame) ++idx;
-    if (idx == views.size()) return;
+    while (idx < shown && views[idx].label != g.box.frame) ++idx;
+    if (idx == shown) return;
     m.box_ok = true;
     m.frame_index = static_cast<int>(idx);
     m.box_cam_center = g.box.centre_cam;
@@ -334,7 +335,7 @@ class BagelEngine final : public Engine {
       m.refined = true;
       m.refined_world = r.proposals[static_cast<std::size_t>(m.proposal_index)];
     }
-    if (r.want_map) m.map_rgb = r.scene->map_rgb.clone();
+    if (r.want_map) m.map_rgb = r.scene->ground.map.rgb.clone();
   }
 
   // m_{t+1}: flow from noise at the map_vae size conditioned on the whole context, VAE-decoded.

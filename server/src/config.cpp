@@ -90,9 +90,11 @@ nlohmann::json ServerConfig::to_json() const {
           {"scene",
            {{"max_scenes", scene.max_scenes},
             {"max_views", scene.max_views},
+            {"grounding_views", scene.grounding_views},
             {"view_px", scene.view_px},
             {"map_px", scene.map_px},
             {"voxel_size", scene.voxel_size},
+            {"map_variant", tasks::map_variant_name(scene.map_variant)},
             {"floor_z", scene.floor_z}}}};
 }
 
@@ -155,9 +157,17 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   }
   if (j.contains("scene")) {
     const auto& s = j.at("scene");
-    reject_unknown(s, {"max_scenes", "max_views", "view_px", "map_px", "voxel_size", "floor_z"}, "scene.");
+    reject_unknown(s, {"max_scenes", "max_views", "grounding_views", "view_px", "map_px", "voxel_size", "floor_z",
+                       "map_variant"},
+                   "scene.");
     take(s, "max_scenes", c.scene.max_scenes, "scene.");
     take(s, "max_views", c.scene.max_views, "scene.");
+    take(s, "grounding_views", c.scene.grounding_views, "scene.");
+    if (s.contains("map_variant")) {
+      if (!s["map_variant"].is_string())
+        throw std::invalid_argument("scene.map_variant must be a string, got " + s["map_variant"].dump());
+      c.scene.map_variant = tasks::parse_map_variant(s["map_variant"].get<std::string>());
+    }
     take(s, "view_px", c.scene.view_px, "scene.");
     take(s, "map_px", c.scene.map_px, "scene.");
     take(s, "voxel_size", c.scene.voxel_size, "scene.");
@@ -212,10 +222,19 @@ std::vector<std::string> apply_checkpoint_corpus(ServerConfig& config) {
     s.map_variant = nav.map_variant;
     changed.push_back(std::string("session.map_variant=") + tasks::map_variant_name(nav.map_variant));
   }
+  // Scenes are built by the corpus' scene builder with the corpus' static settings: all of them
+  // (coverage, named scenes' candidate views) into scene.corpus, the configurable ones named.
   SceneConfig& sc = config.scene;
+  sc.corpus = statics;
+  set("scene.max_views", sc.max_views, statics.qa_views);
+  set("scene.grounding_views", sc.grounding_views, statics.grounding_views);
   set("scene.view_px", sc.view_px, statics.view_px);
   set("scene.map_px", sc.map_px, statics.map_px);
   set("scene.voxel_size", sc.voxel_size, statics.voxel_size);
+  if (sc.map_variant != statics.map_variant) {
+    sc.map_variant = statics.map_variant;
+    changed.push_back(std::string("scene.map_variant=") + tasks::map_variant_name(statics.map_variant));
+  }
   config.validate();
   return changed;
 }

@@ -12,9 +12,7 @@
 #include <algorithm>
 #include <cmath>
 #include <random>
-#include <set>
 #include <stdexcept>
-#include <tuple>
 
 namespace insightmap::server {
 
@@ -27,12 +25,6 @@ std::string random_suffix() {
   char buf[17];
   std::snprintf(buf, sizeof(buf), "%016llx", static_cast<unsigned long long>(rng()));
   return buf;
-}
-
-cv::Mat square_resize(const cv::Mat& rgb, int px) {
-  cv::Mat out;
-  cv::resize(rgb, out, cv::Size(px, px), 0, 0, cv::INTER_AREA);
-  return out;
 }
 
 float yaw_of_camera(const Eigen::Isometry3f& T_world_cam) {
@@ -62,11 +54,32 @@ void SessionConfig::validate() const {
   if (!(map_extent_m > 0.0f)) throw std::invalid_argument("session.map_extent_m must be > 0");
 }
 
+data::StaticConfig SceneConfig::statics() const {
+  data::StaticConfig st = corpus;
+  st.qa_views = static_cast<int>(max_views);
+  st.grounding_views = static_cast<int>(grounding_views);
+  st.view_px = view_px;
+  st.map_px = map_px;
+  st.render_px = std::max(st.render_px, view_px);
+  st.voxel_size = voxel_size;
+  st.map_variant = map_variant;
+  return st;
+}
+
 void SceneConfig::validate() const {
   if (max_scenes < 1) throw std::invalid_argument("scene.max_scenes must be >= 1");
-  if (max_views < 1) throw std::invalid_argument("scene.max_views must be >= 1");
+  if (max_views < 1 || max_views > 64)
+    throw std::invalid_argument("scene.max_views = " + std::to_string(max_views) + ": must be in 1..64");
+  if (grounding_views < 1 || grounding_views > max_views)
+    throw std::invalid_argument("scene.grounding_views = " + std::to_string(grounding_views) +
+                                ": must be in 1..scene.max_views (" + std::to_string(max_views) + ")");
   if (view_px < 8 || map_px < 8) throw std::invalid_argument("scene.view_px and scene.map_px must be >= 8");
   if (!(voxel_size > 0.0f)) throw std::invalid_argument("scene.voxel_size must be > 0");
+  try {
+    statics().validate();
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("scene: ") + e.what());
+  }
 }
 
 namespace {
@@ -239,81 +252,76 @@ SceneStore::SceneStore(const SceneConfig& config) : config_(config) { config_.va
 
 std::shared_ptr<const SceneData> SceneStore::add(std::vector<SceneViewInput> views) {
   if (views.empty()) throw std::invalid_argument("upload_scene.views: no views and no scene_name");
-  spatial::TsdfConfig tc;
-  tc.voxel_size = config_.voxel_size;
-  tc.num_threads = 1;
-  // Coverage: the TSDF blocks each view's depth touches; greedy max coverage picks the views that
-  // add the most unseen blocks (the same criterion as the corpus' view selection, on blocks).
-  std::vector<std::set<std::tuple<int, int, int>>> covers(views.size());
-  spatial::Tsdf full(tc);
+  std::vector<data::SceneFrame> frames(views.size());
   for (std::size_t i = 0; i < views.size(); ++i) {
-    spatial::Tsdf one(tc);
-    one.integrate(views[i].depth_m, views[i].rgb, to_intrinsics(views[i].camera), views[i].T_world_cam);
-    for (const auto& b : one.block_indices()) covers[i].insert({b.x(), b.y(), b.z()});
-    full.integrate(views[i].depth_m, views[i].rgb, to_intrinsics(views[i].camera), views[i].T_world_cam);
+    frames[i].rgb = views[i].rgb;
+    frames[i].depth = views[i].depth_m;
+    frames[i].intrinsics = to_intrinsics(views[i].camera);
+    frames[i].T_world_cam = views[i].T_world_cam;
   }
-  std::vector<int> chosen;
-  std::set<std::tuple<int, int, int>> seen;
-  std::vector<bool> used(views.size(), false);
-  while (chosen.size() < std::min(config_.max_views, views.size())) {
-    int best = -1;
-    std::size_t best_gain = 0;
-    for (std::size_t i = 0; i < views.size(); ++i) {
-      if (used[i]) continue;
-      std::size_t gain = 0;
-      for (const auto& b : covers[i]) gain += !seen.count(b);
-      if (best < 0 || gain > best_gain) {
-        best = static_cast<int>(i);
-        best_gain = gain;
-      }
-    }
-    used[static_cast<std::size_t>(best)] = true;
-    chosen.push_back(best);
-    for (const auto& b : covers[static_cast<std::size_t>(best)]) seen.insert(b);
+  return build(frames, config_.floor_z);
+}
+
+std::shared_ptr<const SceneData> SceneStore::build(const std::vector<data::SceneFrame>& frames, float floor_z) {
+  const data::StaticConfig st = config_.statics();
+  data::SceneViews sv;
+  try {
+    sv = data::build_scene_views(frames, st, floor_z);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("upload_scene.views: ") + e.what());
   }
+  const int n = static_cast<int>(sv.views.size());
+  const int ng = std::min(st.grounding_views, n);
   auto scene = std::make_shared<SceneData>();
-  scene->input_views = views.size();
-  for (std::size_t k = 0; k < chosen.size(); ++k) {
-    const auto& in = views[static_cast<std::size_t>(chosen[k])];
+  scene->input_views = frames.size();
+  for (int k = 0; k < n; ++k) {
+    const auto& f = frames[static_cast<std::size_t>(sv.frame_indices[static_cast<std::size_t>(k)])];
     View v;
-    v.rgb = square_resize(in.rgb, config_.view_px);
-    v.label = static_cast<int>(k) + 1;
-    v.T_world_cam = in.T_world_cam;
-    v.camera = in.camera;
-    v.yaw = yaw_of_camera(in.T_world_cam);
+    v.rgb = sv.views[static_cast<std::size_t>(k)].rgb;
+    v.label = sv.views[static_cast<std::size_t>(k)].label;
+    v.T_world_cam = sv.poses[static_cast<std::size_t>(k)];
+    v.camera = {f.intrinsics.width, f.intrinsics.height, f.intrinsics.fx, f.intrinsics.fy, f.intrinsics.cx,
+                f.intrinsics.cy};
+    v.yaw = sv.views[static_cast<std::size_t>(k)].yaw;
     scene->views.push_back(v);
   }
-  // The full-scene map as the corpus draws it (data/static_tasks.cpp scene_map): through
-  // tasks::map_bridge, default style at map_px, the selected views' numbers.
-  std::vector<tasks::LabelledView> labelled;
-  for (const auto& v : scene->views) {
-    tasks::LabelledView l;
-    l.rgb = v.rgb;
-    l.label = v.label;
-    l.position_world = v.T_world_cam.translation();
-    l.yaw = v.yaw;
-    labelled.push_back(l);
-  }
-  spatial::MapStyle style;
-  style.size_px = config_.map_px;
-  auto [lo, hi] = full.bounds();
-  scene->map_rgb = tasks::render_scene_map(full, lo.head<2>(), hi.head<2>(), config_.floor_z,
-                                           tasks::map_spec(labelled, tasks::MapVariant::full), style)
-                       .rgb;
+  // The maps as the corpus draws them (data/src/corpus.cpp: scene_map over every view for QA / SQA,
+  // over the first grounding_views for grounding).
+  scene->qa = {sv.views, data::scene_map(sv, n, std::nullopt, st)};
+  scene->ground = {std::vector<tasks::LabelledView>(sv.views.begin(), sv.views.begin() + ng),
+                   data::scene_map(sv, ng, std::nullopt, st)};
+  scene->map_rgb = scene->qa.map.rgb;
   return insert(std::move(scene));
 }
 
 #ifdef INSIGHTMAP_SERVER_HAVE_SIM
-std::vector<SceneViewInput> render_named_scene(const std::string& name, std::size_t max_views);  // named_scenes.cpp
+// named_scenes.cpp: the candidate frames of "procedural:<seed>" and the floor they stand on.
+std::vector<data::SceneFrame> render_named_scene(const std::string& name, const data::StaticConfig& statics,
+                                                 float* floor_z);
 #endif
 
 std::shared_ptr<const SceneData> SceneStore::add_named(const std::string& name) {
 #ifdef INSIGHTMAP_SERVER_HAVE_SIM
-  return add(render_named_scene(name, config_.max_views));
+  float floor_z = 0.0f;
+  const std::vector<data::SceneFrame> frames = render_named_scene(name, config_.statics(), &floor_z);
+  return build(frames, floor_z);
 #else
   throw std::invalid_argument("upload_scene.scene_name: cannot build '" + name +
                               "': this server was built without the spatial simulator; upload views instead");
 #endif
+}
+
+tasks::Context scene_request_context(const ModelRequest& r, const tasks::TaskConfig& task) {
+  if (!r.scene) throw std::invalid_argument("scene request without a scene");
+  switch (r.task) {
+    case Task::qa: return tasks::layout_qa({r.scene->qa, r.text}, std::nullopt, task);
+    case Task::sqa: return tasks::layout_situated_qa({r.scene->qa, r.situation, r.text}, std::nullopt, task);
+    case Task::ground: return tasks::layout_grounding({r.scene->ground, r.text}, std::nullopt, task);
+    case Task::nav:
+    case Task::imagine: break;
+  }
+  throw std::invalid_argument(std::string("scene_request_context: task '") + task_name(r.task) +
+                              "' is not a scene task; scene tasks: qa, sqa, ground");
 }
 
 std::shared_ptr<const SceneData> SceneStore::insert(std::shared_ptr<SceneData> scene) {

@@ -20,6 +20,16 @@ insightmap_add_test(test_scheduler
   LABELS unit
   TIMEOUT 60)
 
+# The static-task drift guard: served scene inputs (views, maps, prompt) equal the corpus examples
+# pixel for pixel (no DDS: the scene store and the layout in-process).
+if(TARGET insightmap_spatial)
+  insightmap_add_test(test_scene_drift
+    SOURCES test_scene_drift.cpp
+    DEPS insightmap::server insightmap::data
+    LABELS unit
+    TIMEOUT 240)
+endif()
+
 insightmap_add_test(test_server_e2e
   SOURCES test_server_e2e.cpp
   DEPS insightmap_server_testing

@@ -3,6 +3,8 @@
 // engine never see the wire.
 #pragma once
 
+#include "insightmap/tasks/layout.hpp"
+
 #include <Eigen/Geometry>
 #include <opencv2/core/mat.hpp>
 
@@ -48,8 +50,11 @@ struct View {
 struct SceneData {
   std::string id;
   std::vector<View> views;      // selected views in selection order; label = index + 1
-  cv::Mat map_rgb;              // full-scene top-down map with the views' numbers (may be empty
-                                // until spatial/map_render is available)
+  cv::Mat map_rgb;              // full-scene top-down map numbered with every view (== qa.map.rgb)
+  // What the model is fed, as the corpus' examples hold it (data::build_scene_views, data::scene_map):
+  // QA / situated QA see every view and the map numbered with all of them; grounding sees the first
+  // grounding views (ground.views, views' prefix) and the map numbered with those only.
+  tasks::SceneInput qa, ground;
   std::size_t input_views = 0;  // views the client uploaded / the scene offered
 };
 

@@ -13,7 +13,9 @@
 #pragma once
 
 #include "insightmap/server/model_request.hpp"
+#include "insightmap/data/static_tasks.hpp"
 #include "insightmap/tasks/config.hpp"
+#include "insightmap/tasks/context.hpp"
 
 #include <Eigen/Geometry>
 #include <opencv2/core/mat.hpp>
@@ -125,33 +127,53 @@ struct SceneViewInput {
 
 struct SceneConfig {
   std::size_t max_scenes = 32;
-  std::size_t max_views = 24;   // selected views for QA (coverage order when more were uploaded)
-  int view_px = 64;             // data::StaticConfig::view_px
-  int map_px = 64;              // data::StaticConfig::map_px
-  float voxel_size = 0.05f;
-  float floor_z = 0.0f;
+  // The scene builder's settings (data::build_scene_views, shared with the corpus); a checkpoint's
+  // corpus.json replaces them at start-up (apply_checkpoint_corpus), so served scenes are built as
+  // the training scenes were.
+  std::size_t max_views = 24;        // data::StaticConfig::qa_views: views chosen for QA / situated QA
+  std::size_t grounding_views = 16;  // data::StaticConfig::grounding_views: the first of them for grounding
+  int view_px = 64;                  // data::StaticConfig::view_px
+  int map_px = 64;                   // data::StaticConfig::map_px
+  float voxel_size = 0.08f;          // data::StaticConfig::voxel_size
+  float floor_z = 0.0f;              // world z of the floor of uploaded scenes (the map's slice)
+  tasks::MapVariant map_variant = tasks::MapVariant::full;  // data::StaticConfig::map_variant
+  // The other corpus static settings: coverage (coverage_voxel / stride / range) and, for named
+  // scenes, the candidate views (spacing, yaws, render_px, hfov_deg). Fields above win over theirs.
+  data::StaticConfig corpus;
+  data::StaticConfig statics() const;  // `corpus` with the fields above
   void validate() const;
 };
 
 class SceneStore {
  public:
   explicit SceneStore(const SceneConfig& config);
-  // Builds the scene once: TSDF from the views, full-scene map with numbered camera locations,
-  // at most max_views views chosen greedily by how many new TSDF blocks each adds (coverage).
+  // Builds the scene once with the corpus' scene builder (data::build_scene_views: greedy max
+  // coverage of the views' depth with the coverage stop, at most max_views; the chosen views fused
+  // into a TSDF) and its maps (data::scene_map, map_variant): every view numbered for QA / situated
+  // QA, the first grounding_views for grounding. Throws std::invalid_argument naming the bad view.
   std::shared_ptr<const SceneData> add(std::vector<SceneViewInput> views);
-  // "procedural:<seed>": generated apartment, rendered from coverage-selected candidate views
-  // (needs the spatial simulator; throws std::invalid_argument naming the name otherwise).
+  // "procedural:<seed>": the corpus' generated apartment and its candidate views rendered as the
+  // corpus renders them (data::render_candidate_frames), then built as add() builds an upload, on the
+  // navigation grid's floor (needs the spatial simulator; throws std::invalid_argument naming the
+  // name otherwise).
   std::shared_ptr<const SceneData> add_named(const std::string& name);
   std::shared_ptr<const SceneData> find(const std::string& id) const;
   std::size_t size() const;
   const SceneConfig& config() const { return config_; }
 
  private:
+  std::shared_ptr<const SceneData> build(const std::vector<data::SceneFrame>& frames, float floor_z);
   std::shared_ptr<const SceneData> insert(std::shared_ptr<SceneData> scene);
   SceneConfig config_;
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<const SceneData>> scenes_;
   std::uint64_t next_ = 1;
 };
+
+// The context of a scene request (qa / sqa / ground): the scene's inputs for its task (SceneData::qa
+// or ::ground, exactly as the corpus' examples hold them) through tasks::layout_qa /
+// layout_situated_qa / layout_grounding. The BAGEL engine lays out scene requests only with this.
+// Throws std::invalid_argument (a request without a scene, or a scene the layout refuses).
+tasks::Context scene_request_context(const ModelRequest& request, const tasks::TaskConfig& task);
 
 }  // namespace insightmap::server
