@@ -11,6 +11,7 @@ insightmap_add_library(data
     src/static_tasks.cpp
     src/corpus.cpp
     src/sheet.cpp
+    src/audit.cpp
     src/public_formats.cpp
   DEPS insightmap::tasks insightmap::spatial insightmap_fusion Eigen3::Eigen opencv_core opencv_imgproc
        opencv_imgcodecs nlohmann_json::nlohmann_json

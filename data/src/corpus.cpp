@@ -70,6 +70,39 @@ void CorpusConfig::validate() const {
   statics.validate();
 }
 
+nlohmann::json expert_json(const spatial::ExpertConfig& e) {
+  constexpr float kDeg = 180.0f / 3.14159265f;
+  return {{"kind", spatial::expert_kind_name(e.kind)}, {"stop_distance", e.stop_distance}, {"lookahead", e.lookahead},
+          {"dead_band_deg", e.dead_band * kDeg}, {"face_tolerance_deg", e.face_tolerance * kDeg}, {"arrive_distance", e.arrive_distance},
+          {"clearance_ref", e.clearance_ref}, {"clearance_weight", e.clearance_weight}};
+}
+
+spatial::ExpertConfig expert_from_json(const nlohmann::json& j) {
+  if (!j.is_object()) throw std::invalid_argument("expert settings must be an object, got " + j.dump());
+  constexpr float kRad = 3.14159265f / 180.0f;
+  spatial::ExpertConfig e;
+  if (j.contains("kind")) {
+    if (!j["kind"].is_string()) throw std::invalid_argument("expert.kind is not a string: " + j["kind"].dump());
+    e = j["kind"] == "legacy" ? spatial::ExpertConfig::legacy() : spatial::ExpertConfig{};
+    e.kind = spatial::parse_expert_kind(j["kind"].get<std::string>());
+  }
+  for (const auto& [key, value] : j.items()) {
+    if (key == "kind") continue;
+    if (!value.is_number()) throw std::invalid_argument("expert." + key + " is not a number: " + value.dump());
+    const float v = value.get<float>();
+    if (key == "stop_distance") e.stop_distance = v;
+    else if (key == "lookahead") e.lookahead = v;
+    else if (key == "dead_band_deg") e.dead_band = v * kRad;
+    else if (key == "face_tolerance_deg") e.face_tolerance = v * kRad;
+    else if (key == "arrive_distance") e.arrive_distance = v;
+    else if (key == "clearance_ref") e.clearance_ref = v;
+    else if (key == "clearance_weight") e.clearance_weight = v;
+    else throw std::invalid_argument("unknown expert key '" + key + "'; known: kind, stop_distance, lookahead, dead_band_deg, face_tolerance_deg, arrive_distance, clearance_ref, clearance_weight");
+  }
+  e.validate();
+  return e;
+}
+
 nlohmann::json CorpusConfig::to_json() const {
   return {{"seed", seed},
           {"scenes", {scene_first, scene_last}},
@@ -82,7 +115,8 @@ nlohmann::json CorpusConfig::to_json() const {
             {"map_extent_m", nav.map_extent_m}, {"hfov_deg", nav.hfov_deg}, {"min_geodesic", nav.min_geodesic},
             {"max_geodesic", nav.max_geodesic}, {"max_history_views", nav.max_history_views},
             {"history_gamma", nav.history_gamma}, {"voxel_size", nav.voxel_size},
-            {"long_fraction", nav.long_fraction}, {"map_variant", tasks::map_variant_name(nav.map_variant)}}},
+            {"long_fraction", nav.long_fraction}, {"map_variant", tasks::map_variant_name(nav.map_variant)},
+            {"expert", expert_json(nav.expert)}}},
           {"static",
            {{"view_px", statics.view_px}, {"render_px", statics.render_px}, {"map_px", statics.map_px},
             {"hfov_deg", statics.hfov_deg}, {"qa_views", statics.qa_views},
@@ -126,6 +160,9 @@ std::vector<std::string> apply_corpus_settings(const nlohmann::json& corpus_conf
   take(n, "nav", "voxel_size", nav.voxel_size);
   take(n, "nav", "long_fraction", nav.long_fraction);
   take_variant(n, "nav", nav.map_variant);
+  // A corpus that does not record its expert was built with the legacy one.
+  nav.expert = n.contains("expert") ? expert_from_json(n["expert"]) : spatial::ExpertConfig::legacy();
+  if (n.contains("expert")) applied.push_back("nav.expert");
   take(st, "static", "view_px", statics.view_px);
   take(st, "static", "render_px", statics.render_px);
   take(st, "static", "map_px", statics.map_px);

@@ -47,6 +47,28 @@ void NavConfig::validate() const {
   if (!(long_fraction >= 0.0f && long_fraction <= 1.0f)) bad("long_fraction", long_fraction, "must be in [0, 1]");
   if (max_attempts < 1) bad("max_attempts", max_attempts, "must be >= 1");
   macro.validate();
+  expert.validate();
+}
+
+namespace {
+spatial::ExpertConfig with_motion(spatial::ExpertConfig ec, const spatial::SimulatorConfig& sc) {
+  ec.forward_step = sc.forward_step;  // the expert must plan with the simulator's motion
+  ec.turn_angle = sc.turn_angle;
+  return ec;
+}
+std::optional<Eigen::Vector2f> object_centre(const spatial::Scene& scene, int object_id) {
+  const spatial::ObjectInfo* o = scene.find_object(object_id);
+  if (!o) return std::nullopt;
+  return Eigen::Vector2f(0.5f * (o->box_min + o->box_max).head<2>());
+}
+}  // namespace
+
+spatial::ShortestPathExpert corpus_expert(const spatial::Scene& scene, const spatial::Simulator& sim,
+                                          const spatial::Episode& episode, int goal_object, const NavConfig& config) {
+  if (episode.goals.empty()) throw std::invalid_argument("episode " + episode.episode_id + " has no goal");
+  const spatial::EpisodeGoal& g = episode.goals.front();
+  return spatial::ShortestPathExpert(sim.navgrid(), g.position.head<2>(), g.radius, with_motion(config.expert, sim.config()),
+                                     object_centre(scene, goal_object));
 }
 
 spatial::SimulatorConfig nav_simulator_config(const NavConfig& config) {
@@ -131,10 +153,8 @@ std::optional<NavEpisode> sample_navigation_episode(const spatial::Scene& scene,
         if (id2 == t && grid.sample(field, g2) < d_goal) nearer = true;
     if (want_nearer && !nearer) continue;
     // Expert rollout.
-    spatial::ExpertConfig ec;
-    ec.forward_step = sim.config().forward_step;
-    ec.turn_angle = sim.config().turn_angle;
-    const spatial::ShortestPathExpert expert(grid, cand.goal, config.goal_radius, ec);
+    const spatial::ShortestPathExpert expert(grid, cand.goal, config.goal_radius,
+                                             with_motion(config.expert, sim.config()), object_centre(scene, cand.id));
     const float yaw = spatial::wrap_angle(static_cast<float>(pick(rng, 24)) * kPi / 12.0f);
     sim.reset(spatial::AgentState{Eigen::Vector3f(start.x(), start.y(), grid.floor_z()), yaw});
     std::vector<spatial::Action> actions;
@@ -185,6 +205,7 @@ int replay_navigation(const spatial::Scene& scene, const spatial::Simulator& sim
   spatial::Tsdf tsdf(corpus_tsdf_config(config.voxel_size));
   // Observations per macro state (state k = before macro k; state K = after the last one).
   std::vector<cv::Mat> obs;
+  std::vector<double> goal_share;
   std::vector<spatial::AgentState> states;
   std::vector<Eigen::Isometry3f> poses;
   auto observe = [&](const spatial::AgentState& s) {
@@ -192,6 +213,10 @@ int replay_navigation(const spatial::Scene& scene, const spatial::Simulator& sim
     const spatial::RgbdFrame f = sim.renderer().render_one(T, intr);
     tsdf.integrate(f.depth, f.rgb, spatial::intrinsics_from(intr), T);
     obs.push_back(f.rgb);
+    // Share of o_t's pixels showing the goal object: the label audit's "goal in view".
+    goal_share.push_back(f.instance.empty() ? -1.0
+                                            : static_cast<double>(cv::countNonZero(f.instance == ep.goal_object)) /
+                                                  static_cast<double>(f.instance.total()));
     states.push_back(s);
     poses.push_back(T);
   };
@@ -255,7 +280,8 @@ int replay_navigation(const spatial::Scene& scene, const spatial::Simulator& sim
                {"route_landmarks", ep.facts.landmarks},
                {"route_turns", ep.facts.turns},
                {"start", state_json(ep.trajectory.front())},
-               {"geodesic_distance", ep.episode.geodesic_distance}};
+               {"geodesic_distance", ep.episode.geodesic_distance},
+               {"goal_pixel_share", goal_share[k]}};
     sink(std::move(ex));
     ++made;
   }

@@ -1,4 +1,5 @@
 // insightmap-data: build a corpus, print its statistics, draw a contact sheet (docs/data.md).
+#include "insightmap/data/audit.hpp"
 #include "insightmap/data/corpus.hpp"
 #include "insightmap/data/sheet.hpp"
 #include "insightmap/data/shard.hpp"
@@ -7,6 +8,7 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <algorithm>
 #include <map>
@@ -96,6 +98,41 @@ int cmd_stats(const std::string& dir) {
   return 0;
 }
 
+// The label audit (data/audit.hpp): printed as a table, optionally as JSON; with --gates the exit
+// status says whether the labels pass issue 17's learnability gates.
+int cmd_audit(const std::string& dir, const std::string& json_out, bool gates) {
+  const data::Dataset ds(dir);
+  const data::LabelAudit a = data::audit_labels(ds);
+  std::printf("label audit of %s: %zu navigation episodes, %zu macro-actions\n", dir.c_str(), a.episodes, a.macros);
+  std::printf("  mix (type x steps; 0 stop, 1 forward, 2 left, 3 right):");
+  for (const auto& [k, v] : a.mix) std::printf(" %s=%.1f%%", k.c_str(), 100.0 * static_cast<double>(v) / static_cast<double>(a.macros));
+  std::printf("\n");
+  std::printf("  STOP share                     %6.1f %%\n", 100.0 * a.stop_share);
+  std::printf("  single-step macros (non-STOP)  %6.1f %%   gate < 25 %%\n", 100.0 * a.single_step_share);
+  std::printf("  turns reversing the last turn  %6.1f %%   gate < 10 %%  (immediately after: %.1f %%)\n",
+              100.0 * a.turn_reversal_share, 100.0 * a.immediate_reversal_share);
+  if (a.goal_visible_at_stop >= 0.0)
+    std::printf("  goal in view at STOP           %6.1f %%   gate > 90 %% (of episodes)\n", 100.0 * a.goal_visible_at_stop);
+  else
+    std::printf("  goal in view at STOP           not recorded (corpus built before goal_pixel_share)\n");
+  std::printf("  entropy H(a) %.3f, H(a|prev) %.3f, H(a|prev 2) %.3f nats\n", a.entropy, a.entropy_given_prev,
+              a.entropy_given_prev2);
+  std::printf("  accuracy caps: majority %.1f %%, knowing prev %.1f %%, knowing prev 2 %.1f %%\n",
+              100.0 * a.majority_acc, 100.0 * a.prev_acc_cap, 100.0 * a.prev2_acc_cap);
+  std::printf("  per episode: %.0f deg of turns, %.2f m forward\n", a.turn_deg_per_episode, a.forward_m_per_episode);
+  if (!json_out.empty()) {
+    std::ofstream f(json_out + ".tmp");
+    f << a.to_json().dump(1) << "\n";
+    f.close();
+    if (!f) throw std::runtime_error("cannot write " + json_out + ".tmp");
+    std::filesystem::rename(json_out + ".tmp", json_out);
+  }
+  const auto failed = a.failed_gates();
+  for (const auto& g : failed) std::printf("  GATE FAILED: %s\n", g.c_str());
+  if (failed.empty()) std::printf("  all learnability gates pass\n");
+  return gates && !failed.empty() ? 3 : 0;
+}
+
 int cmd_sheet(const std::string& dir, const std::string& out, int per_task, int tile_px, std::uint64_t seed) {
   const data::Dataset ds(dir);
   std::vector<data::Example> picked;
@@ -169,11 +206,24 @@ int main(int argc, char** argv) {
   build->add_option("--grounding-views", cfg.statics.grounding_views, "views per grounding context")->capture_default_str();
   build->add_option("--long-fraction", cfg.nav.long_fraction, "share of RxR-like long instructions")->capture_default_str();
   build->add_option("--map-variant", map_variant, "full | unnumbered | blank")->capture_default_str();
+  std::string expert_kind = spatial::expert_kind_name(cfg.nav.expert.kind);
+  build->add_option("--expert", expert_kind, "sight (learnable) | legacy (the first corpora's)")->capture_default_str();
+  std::string expert_json;
+  build->add_option("--expert-config", expert_json,
+                    "expert settings as corpus.json's nav.expert, e.g. '{\"kind\":\"sight\",\"dead_band_deg\":20}' "
+                    "(overrides --expert)");
   build->add_option("--png-compression", cfg.png_compression, "zlib level 0..9")->capture_default_str();
   build->add_flag("--quiet", quiet, "no progress bar");
   std::string dir;
   auto* stats = app.add_subcommand("stats", "per-task counts, bytes/example, question types of a corpus");
   stats->add_option("dir", dir, "corpus directory")->required();
+  std::string audit_json;
+  bool audit_gates = false;
+  auto* audit = app.add_subcommand("audit", "label audit of the navigation examples: macro mix, single steps, turn "
+                                             "reversals, goal in view at STOP, label entropy");
+  audit->add_option("dir", dir, "corpus directory")->required();
+  audit->add_option("--json", audit_json, "also write the figures as JSON to this file");
+  audit->add_flag("--gates", audit_gates, "exit 3 unless reversals < 10 %, single-step macros < 25 %, goal in view > 90 %");
   std::string sheet_out;
   int per_task = 3, tile_px = 96;
   std::uint64_t sheet_seed = 0;
@@ -201,6 +251,17 @@ int main(int argc, char** argv) {
       cfg.nav.map_px = cfg.statics.map_px = map_px;
       cfg.statics.render_px = std::max(cfg.statics.render_px, view_px);
       cfg.nav.map_variant = cfg.statics.map_variant = tasks::parse_map_variant(map_variant);
+      cfg.nav.expert = spatial::parse_expert_kind(expert_kind) == spatial::ExpertKind::legacy ? spatial::ExpertConfig::legacy()
+                                                                                             : spatial::ExpertConfig{};
+      if (!expert_json.empty()) {
+        nlohmann::json j;
+        try {
+          j = nlohmann::json::parse(expert_json);
+        } catch (const std::exception& e) {
+          throw std::invalid_argument("--expert-config '" + expert_json + "' is not JSON: " + e.what());
+        }
+        cfg.nav.expert = data::expert_from_json(j);
+      }
       cfg.progress = !quiet;
       const auto rep = data::build_corpus(cfg, out, &std::cerr);
       std::printf("built %zu examples in %.1f s: %.2f examples/s, %llu bytes/example (%d workers)\n", rep.examples,
@@ -210,6 +271,7 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*stats) return cmd_stats(dir);
+    if (*audit) return cmd_audit(dir, audit_json, audit_gates);
     if (*sheet) return cmd_sheet(dir, sheet_out, per_task, tile_px, sheet_seed);
     if (*text) return cmd_text(dir, text_out, text_max);
   } catch (const std::exception& e) {

@@ -65,17 +65,15 @@ class ForwardPolicy final : public NavPolicy {
 
 class ExpertPolicy final : public NavPolicy {
  public:
-  explicit ExpertPolicy(const tasks::MacroConfig& macro) : macro_(macro) {}
+  explicit ExpertPolicy(const data::NavConfig& nav) : macro_(nav.macro), nav_(nav) {}
   std::string name() const override { return "expert"; }
   void begin_episode(const BenchScene& bs, const data::NavEpisode& ep, std::uint64_t) override {
     ep_ = &ep;
     plan_ = tasks::group_actions(ep.actions, macro_);
     on_plan_ = true;
-    spatial::ExpertConfig ec;
-    ec.forward_step = bs.sim->config().forward_step;
-    ec.turn_angle = bs.sim->config().turn_angle;
-    expert_ = std::make_unique<spatial::ShortestPathExpert>(bs.sim->navgrid(), ep.episode.goals.at(0).position.head<2>(),
-                                                            ep.episode.goals.at(0).radius, ec);
+    // The expert the episode's corpus was built with (corpus.json's nav.expert).
+    expert_ = std::make_unique<spatial::ShortestPathExpert>(
+        data::corpus_expert(*bs.scene, *bs.sim, ep.episode, ep.goal_object, nav_));
   }
   NavDecision act(const NavStepInput& in) override {
     NavDecision out;
@@ -100,6 +98,7 @@ class ExpertPolicy final : public NavPolicy {
 
  private:
   tasks::MacroConfig macro_;
+  data::NavConfig nav_;
   const data::NavEpisode* ep_ = nullptr;
   std::vector<tasks::MacroStep> plan_;
   bool on_plan_ = true;
@@ -172,8 +171,8 @@ std::unique_ptr<NavPolicy> make_random_policy(std::vector<double> frequencies, c
 std::unique_ptr<NavPolicy> make_forward_policy(const tasks::MacroConfig& macro) {
   return std::make_unique<ForwardPolicy>(macro);
 }
-std::unique_ptr<NavPolicy> make_expert_policy(const tasks::MacroConfig& macro) {
-  return std::make_unique<ExpertPolicy>(macro);
+std::unique_ptr<NavPolicy> make_expert_policy(const data::NavConfig& nav) {
+  return std::make_unique<ExpertPolicy>(nav);
 }
 std::unique_ptr<NavPolicy> make_model_policy(const LoadedModel& model, const std::string& name, int decode_tokens) {
   if (!is_model_policy(name)) throw std::invalid_argument("model policy name '" + name + "'; known: model, blind");

@@ -2,6 +2,7 @@
 #include "insightmap/eval/harness.hpp"
 
 #include "insightmap/data/corpus.hpp"
+#include "insightmap/data/shard.hpp"
 
 #include "insightmap/spatial/expert.hpp"
 #include "insightmap/spatial/procedural.hpp"
@@ -206,6 +207,50 @@ std::vector<std::string> apply_checkpoint_settings(const LoadedModel& model, Har
 
 // ---- benchmark -------------------------------------------------------------------------------------
 
+namespace {
+
+// The navigation episodes a corpus holds on `scene` (at most `limit`), rebuilt from the metadata
+// of each episode's first example; the trajectory is the recorded actions replayed in `sim`.
+std::vector<data::NavEpisode> corpus_episodes(const std::string& dir, const spatial::Scene& scene,
+                                              spatial::Simulator& sim, const data::NavConfig& nav, int limit) {
+  const data::Dataset ds(dir);
+  std::vector<data::NavEpisode> out;
+  for (std::size_t i : ds.indices_of(tasks::TaskKind::navigation)) {
+    if (static_cast<int>(out.size()) >= limit) break;
+    const nlohmann::json m = ds.get_meta(i);
+    const nlohmann::json& meta = m["meta"];
+    if (m.value("scene_id", std::string()) != scene.id || meta.value("step", -1) != 0) continue;
+    data::NavEpisode ep;
+    spatial::Episode& e = ep.episode;
+    e.episode_id = meta.at("episode_id").get<std::string>();
+    e.scene_id = scene.id;
+    const auto st = meta.at("start").get<std::vector<float>>();
+    e.start_position = Eigen::Vector3f(st.at(0), st.at(1), st.at(2));
+    e.start_yaw = st.at(3);
+    const auto g = meta.at("goal_position").get<std::vector<float>>();
+    e.goals = {spatial::EpisodeGoal{Eigen::Vector3f(g.at(0), g.at(1), sim.navgrid().floor_z()), nav.goal_radius}};
+    e.geodesic_distance = meta.value("geodesic_distance", 0.0f);
+    e.instruction_text = m.at("instruction").get<std::string>();
+    ep.goal_object = meta.value("goal_object", 0);
+    ep.distractors = meta.value("distractors", std::vector<int>{});
+    ep.nearer_distractor = meta.value("nearer_distractor", false);
+    ep.style = meta.value("style", std::string("r2r")) == "rxr" ? data::InstructionStyle::long_rxr
+                                                                : data::InstructionStyle::short_r2r;
+    sim.reset(spatial::AgentState{e.start_position, e.start_yaw});
+    for (int a : meta.at("episode_actions").get<std::vector<int>>()) {
+      ep.actions.push_back(static_cast<spatial::Action>(a));
+      if (!sim.done()) sim.step(ep.actions.back());
+    }
+    ep.trajectory = sim.trajectory();
+    for (std::size_t k = 0; k < ep.trajectory.size(); k += 2) e.reference_path.push_back(ep.trajectory[k].position);
+    e.reference_path.push_back(ep.trajectory.back().position);
+    out.push_back(std::move(ep));
+  }
+  return out;
+}
+
+}  // namespace
+
 BenchScene make_bench_scene(std::uint64_t seed, int episodes, int questions, const HarnessConfig& config) {
   BenchScene bs;
   bs.seed = seed;
@@ -218,6 +263,12 @@ BenchScene make_bench_scene(std::uint64_t seed, int episodes, int questions, con
   const std::uint64_t base = harness_mix(harness_mix(config.seed, seed), harness_hash(config.split_label()));
   std::mt19937_64 nav_rng(harness_mix(base, 1));
   int failures = 0, index = 0;
+  if (!config.episodes_from.empty()) {
+    bs.episodes = corpus_episodes(config.episodes_from, *bs.scene, *bs.sim, config.nav, episodes);
+    if (bs.episodes.empty())
+      throw std::runtime_error("corpus " + config.episodes_from + " has no navigation episode on scene " + bs.scene->id);
+    episodes = static_cast<int>(bs.episodes.size());
+  }
   while (static_cast<int>(bs.episodes.size()) < episodes && failures < 20) {
     const std::string id = bs.scene->id + "/" + config.split_label() + "/nav/" + std::to_string(index++);
     auto ep = data::sample_navigation_episode(*bs.scene, *bs.sim, nav_rng, config.nav, id);

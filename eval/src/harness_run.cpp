@@ -178,7 +178,7 @@ HarnessResult run_harness(const HarnessConfig& config, const LoadedModel* model,
       if (is_model_policy(pname)) pol = make_model_policy(*model, pname, config.decode_tokens);
       else if (pname == "random") pol = make_random_policy(freq, config.nav.macro);
       else if (pname == "forward") pol = make_forward_policy(config.nav.macro);
-      else pol = make_expert_policy(config.nav.macro);
+      else pol = make_expert_policy(config.nav);
       for (std::size_t i = 0; i < bs.episodes.size(); ++i) {
         const data::NavEpisode& ep = bs.episodes[i];
         std::string instr = ep.episode.instruction_text, from = ep.episode.episode_id;

@@ -27,6 +27,10 @@ int main(int argc, char** argv) {
   app.add_option("--scenes", cfg.scenes, "scenes of the split (default 4)")->check(CLI::PositiveNumber);
   app.add_option("--scene-seeds", scene_seeds, "A-B: evaluate on freshly generated scenes with these seeds instead of a split");
   app.add_option("--tasks", task_list, "comma list of nav, qa, sqa, ground");
+  app.add_option("--episodes-from", cfg.episodes_from,
+                 "corpus directory: navigate that corpus' own episodes on each scene (e.g. the training episodes, "
+                 "with --scene-seeds of training scenes) instead of freshly drawn ones")
+      ->check(CLI::ExistingDirectory);
   app.add_option("--baselines", baselines, std::string("comma list of ") + ie::kBaselineNames);
   app.add_option("--threads", cfg.threads, "scenes evaluated in parallel")->check(CLI::Range(1, 256));
   app.add_option("--seed", cfg.seed, "benchmark seed (episodes, questions, random policies)");

@@ -41,20 +41,44 @@ Action parse_action(const std::string& s) {
   throw std::invalid_argument("unknown action '" + s + "'; known: STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT (or 0-3)");
 }
 
+const char* expert_kind_name(ExpertKind k) { return k == ExpertKind::legacy ? "legacy" : "sight"; }
+
+ExpertKind parse_expert_kind(const std::string& name) {
+  if (name == "sight") return ExpertKind::sight;
+  if (name == "legacy") return ExpertKind::legacy;
+  throw std::invalid_argument("unknown expert kind '" + name + "'; known: sight, legacy");
+}
+
+ExpertConfig ExpertConfig::legacy() {
+  ExpertConfig c;
+  c.kind = ExpertKind::legacy;
+  c.stop_distance = 0.5f;
+  c.lookahead = 0.6f;
+  return c;
+}
+
 void ExpertConfig::validate() const {
   if (!(forward_step > 0.0f)) throw std::invalid_argument("expert forward_step " + std::to_string(forward_step) + " must be > 0");
   if (!(turn_angle > 0.0f && turn_angle < 3.2f)) throw std::invalid_argument("expert turn_angle " + std::to_string(turn_angle) + " rad must be in (0, pi]");
   if (!(stop_distance > 0.0f)) throw std::invalid_argument("expert stop_distance " + std::to_string(stop_distance) + " must be > 0");
+  if (!(clearance_ref > 0.0f)) throw std::invalid_argument("expert clearance_ref " + std::to_string(clearance_ref) + " m must be > 0");
+  if (!(clearance_weight >= 0.0f)) throw std::invalid_argument("expert clearance_weight " + std::to_string(clearance_weight) + " must be >= 0");
+  if (!(arrive_distance >= 0.0f)) throw std::invalid_argument("expert arrive_distance " + std::to_string(arrive_distance) + " must be >= 0");
   if (!(lookahead > 0.0f)) throw std::invalid_argument("expert lookahead " + std::to_string(lookahead) + " must be > 0");
+  if (!(dead_band >= 0.0f && dead_band < 3.2f)) throw std::invalid_argument("expert dead_band " + std::to_string(dead_band) + " rad must be in [0, pi]");
+  // A tolerance under half a turn could leave no heading that counts as facing the goal.
+  if (!(face_tolerance >= 0.5f * turn_angle && face_tolerance < 3.2f))
+    throw std::invalid_argument("expert face_tolerance " + std::to_string(face_tolerance) + " rad must be in [turn_angle / 2, pi]");
 }
 
 ShortestPathExpert::ShortestPathExpert(const NavGrid& grid, const Eigen::Vector2f& goal_xy, float goal_radius,
-                                       const ExpertConfig& config)
-    : grid_(&grid), goal_(goal_xy), config_(config) {
+                                       const ExpertConfig& config, std::optional<Eigen::Vector2f> look_at_xy)
+    : grid_(&grid), goal_(goal_xy), look_at_(look_at_xy.value_or(goal_xy)), config_(config) {
   config_.validate();
   if (!(goal_radius > 0.0f)) throw std::invalid_argument("goal radius " + std::to_string(goal_radius) + " must be > 0");
   stop_ = std::min(config_.stop_distance, goal_radius);
   field_ = grid.distance_field(goal_xy);
+  if (config_.kind == ExpertKind::sight) steer_ = grid.steering_field(goal_xy, config_.clearance_ref, config_.clearance_weight);
 }
 
 float ShortestPathExpert::distance_to_goal(const Eigen::Vector2f& p) const {
@@ -108,7 +132,68 @@ Eigen::Vector2f ShortestPathExpert::desired_direction(const Eigen::Vector2f& p) 
   return d / n;
 }
 
+std::optional<ShortestPathExpert::Sighted> ShortestPathExpert::farthest_in_sight(const Eigen::Vector2f& from,
+                                                                                Eigen::Vector2i c) const {
+  const NavGrid& g = *grid_;
+  if (!g.navigable(c.x(), c.y()) || field_[g.index(c.x(), c.y())] == kUnreachable) return std::nullopt;
+  Sighted out{g.centre_of(c.x(), c.y()), c, false};
+  float walked = 0.0f;
+  while (walked < config_.lookahead) {
+    const float here = steer_[g.index(c.x(), c.y())];
+    if (here <= 0.0f) break;
+    int best = -1;
+    float bd = here;
+    for (int k = 0; k < 8; ++k) {
+      const int x = c.x() + kDx[k], y = c.y() + kDy[k];
+      if (!g.navigable(x, y)) continue;
+      if (k >= 4 && (!g.navigable(x, c.y()) || !g.navigable(c.x(), y))) continue;
+      const float v = steer_[g.index(x, y)];
+      if (v < bd) { bd = v; best = k; }
+    }
+    if (best < 0) break;
+    c += Eigen::Vector2i(kDx[best], kDy[best]);
+    walked += (best < 4 ? 1.0f : 1.41421356f) * g.cell_size();
+    const Eigen::Vector2f q = g.centre_of(c.x(), c.y());
+    if (!segment_free(g, from, q)) break;
+    out.point = q;
+    out.cell = c;
+  }
+  if (field_[g.index(out.cell.x(), out.cell.y())] <= 0.0f && segment_free(g, from, goal_)) {
+    out.point = goal_;
+    out.goal = true;
+  }
+  return out;
+}
+
+Eigen::Vector2f ShortestPathExpert::sight_direction(const Eigen::Vector2f& p) const {
+  const NavGrid& g = *grid_;
+  Eigen::Vector2i c = g.cell_of(p);
+  if (!g.navigable(c.x(), c.y())) {
+    const auto s = g.snap(p);
+    if (!s) return Eigen::Vector2f::Zero();
+    c = g.cell_of(*s);
+  }
+  std::optional<Sighted> aim = farthest_in_sight(p, c);
+  if (!aim) return Eigen::Vector2f::Zero();
+  if (!aim->goal && (aim->point - p).norm() < config_.arrive_distance) {
+    // At a corner: look past it, if the first stretch towards that point is free.
+    const std::optional<Sighted> next = farthest_in_sight(aim->point, aim->cell);
+    if (next && (next->point - p).norm() > 1e-3f) {
+      const Eigen::Vector2f d = (next->point - p).normalized();
+      const float probe = std::min((next->point - p).norm(), 2.0f * config_.forward_step);
+      if (segment_free(g, p, p + probe * d)) aim = next;
+    }
+  }
+  Eigen::Vector2f d = aim->point - p;
+  if (d.norm() < 1e-4f) d = goal_ - p;
+  return d.norm() < 1e-4f ? Eigen::Vector2f::Zero() : Eigen::Vector2f(d.normalized());
+}
+
 Action ShortestPathExpert::next_action(const Eigen::Vector2f& p, float yaw) const {
+  return config_.kind == ExpertKind::legacy ? next_action_legacy(p, yaw) : next_action_sight(p, yaw);
+}
+
+Action ShortestPathExpert::next_action_legacy(const Eigen::Vector2f& p, float yaw) const {
   const float dist = distance_to_goal(p);
   if (dist == kUnreachable || dist <= stop_) return Action::stop;
   const Eigen::Vector2f d = desired_direction(p);
@@ -119,6 +204,41 @@ Action ShortestPathExpert::next_action(const Eigen::Vector2f& p, float yaw) cons
   if (std::abs(err) > half + 1e-4f) return err > 0 ? Action::turn_left : Action::turn_right;
   // A forward move that clips an obstacle is still taken: the simulator slides along it, while
   // turning would only overshoot to the other side of the desired heading.
+  return Action::move_forward;
+}
+
+bool ShortestPathExpert::goal_in_view(const Eigen::Vector2f& p, float yaw) const {
+  const Eigen::Vector2f to = look_at_ - p;
+  // Standing on the look-at point: anything is "in view"; no direction to face.
+  if (to.norm() < 1e-3f) return true;
+  const float err = wrap_angle(std::atan2(to.y(), to.x()) - yaw);
+  return std::abs(err) <= config_.face_tolerance + 1e-4f && segment_free(*grid_, p, goal_);
+}
+
+Action ShortestPathExpert::next_action_sight(const Eigen::Vector2f& p, float yaw) const {
+  const float dist = distance_to_goal(p);
+  if (dist == kUnreachable) return Action::stop;
+  const float turn = config_.turn_angle;
+  // Turn towards a heading error: near a turn-around always left (deterministic), else its sign.
+  auto turn_towards = [&](float err) {
+    if (std::abs(err) > 3.14159265f - turn + 1e-4f) return Action::turn_left;
+    return err > 0 ? Action::turn_left : Action::turn_right;
+  };
+  if (dist <= stop_) {
+    if (goal_in_view(p, yaw)) return Action::stop;
+    // Near enough and the goal point is in line of sight: turn to face what must be in view.
+    if (segment_free(*grid_, p, goal_)) {
+      const Eigen::Vector2f to = look_at_ - p;
+      return turn_towards(wrap_angle(std::atan2(to.y(), to.x()) - yaw));
+    }
+    // Otherwise the goal is round a corner: keep following the path into view.
+  }
+  const Eigen::Vector2f d = sight_direction(p);
+  if (d.isZero()) return Action::stop;
+  const float err = wrap_angle(std::atan2(d.y(), d.x()) - yaw);
+  if (std::abs(err) > config_.dead_band + 1e-4f) return turn_towards(err);
+  // Inside the dead band a forward step is taken even where it grazes an obstacle (the simulator
+  // slides along it): turning there was measured to overshoot and reverse (docs/spatial-sim.md).
   return Action::move_forward;
 }
 

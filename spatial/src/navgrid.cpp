@@ -247,8 +247,10 @@ int NavGrid::num_navigable() const {
   return n;
 }
 
-std::vector<float> grid_dijkstra(int W, int H, const std::vector<std::uint8_t>& nav, int gx, int gy) {
+std::vector<float> grid_dijkstra(int W, int H, const std::vector<std::uint8_t>& nav, int gx, int gy,
+                                 const std::vector<float>* cell_cost) {
   if (nav.size() != static_cast<std::size_t>(W) * H) throw std::invalid_argument("grid_dijkstra: mask size mismatch");
+  if (cell_cost && cell_cost->size() != nav.size()) throw std::invalid_argument("grid_dijkstra: cost size mismatch");
   std::vector<float> d(nav.size(), kUnreachable);
   if (gx < 0 || gy < 0 || gx >= W || gy >= H || !nav[static_cast<std::size_t>(gy) * W + gx]) return d;
   using Item = std::pair<float, int>;
@@ -263,7 +265,8 @@ std::vector<float> grid_dijkstra(int W, int H, const std::vector<std::uint8_t>& 
     for (int k = 0; k < 8; ++k) {
       if (!move_ok(nav, W, H, x, y, k)) continue;
       const int v = (y + kDy[k]) * W + x + kDx[k];
-      const float nd = du + (k < 4 ? 1.0f : kSqrt2);
+      const float step = k < 4 ? 1.0f : kSqrt2;
+      const float nd = du + (cell_cost ? step * (*cell_cost)[static_cast<std::size_t>(v)] : step);
       if (nd < d[static_cast<std::size_t>(v)]) {
         d[static_cast<std::size_t>(v)] = nd;
         pq.emplace(nd, v);
@@ -283,6 +286,21 @@ std::vector<float> NavGrid::distance_field(const Eigen::Vector2f& goal) const {
   std::vector<float> d = grid_dijkstra(width_, height_, nav_, c.x(), c.y());
   for (auto& v : d) if (v != kUnreachable) v *= cell_;
   return d;
+}
+
+std::vector<float> NavGrid::steering_field(const Eigen::Vector2f& goal, float clearance_ref, float weight) const {
+  if (!(clearance_ref > 0.0f) || !(weight >= 0.0f))
+    throw std::invalid_argument("steering_field: clearance_ref " + std::to_string(clearance_ref) + " must be > 0, weight " +
+                                std::to_string(weight) + " >= 0");
+  const auto g = snap(goal);
+  if (!g || (*g - goal).norm() > 1.0f) {
+    throw std::invalid_argument("goal (" + std::to_string(goal.x()) + ", " + std::to_string(goal.y()) +
+                                ") is not within 1 m of a navigable cell");
+  }
+  std::vector<float> cost(nav_.size());
+  for (std::size_t i = 0; i < cost.size(); ++i) cost[i] = 1.0f + weight * std::max(0.0f, 1.0f - clearance_[i] / clearance_ref);
+  const Eigen::Vector2i c = cell_of(*g);
+  return grid_dijkstra(width_, height_, nav_, c.x(), c.y(), &cost);
 }
 
 float NavGrid::geodesic_distance(const Eigen::Vector2f& a, const Eigen::Vector2f& b) const {

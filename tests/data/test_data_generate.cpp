@@ -108,10 +108,11 @@ TEST(DataGenerate, NavigationActionsAreTheExpertsAndTargetMapsAreTheMapsAfterThe
     const spatial::AgentState start = state_of(m0["start"]);
     const auto actions = m0["episode_actions"].get<std::vector<int>>();
     const Eigen::Vector2f goal(m0["goal_position"][0].get<float>(), m0["goal_position"][1].get<float>());
-    spatial::ExpertConfig ec;
-    ec.forward_step = sim.config().forward_step;
-    ec.turn_angle = sim.config().turn_angle;
-    const spatial::ShortestPathExpert expert(sim.navgrid(), goal, g.config.nav.goal_radius, ec);
+    spatial::Episode e;
+    e.episode_id = eid;
+    e.goals = {spatial::EpisodeGoal{Eigen::Vector3f(goal.x(), goal.y(), 0.0f), g.config.nav.goal_radius}};
+    const spatial::ShortestPathExpert expert =
+        data::corpus_expert(g.scene, sim, e, m0["goal_object"].get<int>(), g.config.nav);
     sim.reset(start);
     std::vector<spatial::AgentState> states{sim.state()};
     for (int a : actions) {

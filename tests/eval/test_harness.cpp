@@ -65,7 +65,7 @@ TEST(NavMemory, ClosedLoopReproducesCorpusReplay) {
                         [&](id::Example&& ex) { corpus.push_back(std::move(ex)); });
   ASSERT_GE(corpus.size(), 3u);
   std::vector<it::NavigationInput> seen;
-  auto expert = ie::make_expert_policy(cfg.nav.macro);
+  auto expert = ie::make_expert_policy(cfg.nav);
   const ie::EpisodeRecord rec = ie::run_nav_episode(bs, ep, ep.episode.instruction_text, *expert, cfg, false, 1,
                                                     [&](int, const it::NavigationInput& in) { seen.push_back(in); });
   ASSERT_EQ(seen.size(), corpus.size());
@@ -118,7 +118,7 @@ TEST(NavMemory, RejectsUseBeforeObservationAndBadImages) {
 TEST(Baselines, ExpertSucceedsForwardStopsRandomIsSeeded) {
   const ie::BenchScene& bs = bench();
   const ie::HarnessConfig cfg = nav_only_config();
-  auto expert = ie::make_expert_policy(cfg.nav.macro);
+  auto expert = ie::make_expert_policy(cfg.nav);
   auto forward = ie::make_forward_policy(cfg.nav.macro);
   std::vector<const id::NavEpisode*> eps;
   for (const auto& e : bs.episodes) eps.push_back(&e);
@@ -165,7 +165,7 @@ TEST(Harness, MetricsReportAndFiguresCarryFixtureNames) {
   ie::HarnessResult r;
   r.config = cfg;
   r.scene_seeds = {9};
-  auto expert = ie::make_expert_policy(cfg.nav.macro);
+  auto expert = ie::make_expert_policy(cfg.nav);
   for (std::size_t i = 0; i < bs.episodes.size(); ++i) {
     const auto& ep = bs.episodes[i];
     r.episodes.push_back(ie::run_nav_episode(bs, ep, ep.episode.instruction_text, *expert, cfg, i == 0, 5));

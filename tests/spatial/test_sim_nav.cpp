@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <optional>
 #include <random>
 
 namespace sp = insightmap::spatial;
@@ -190,11 +191,14 @@ TEST(Simulator, StepLimitStopAndObservations) {
   EXPECT_THROW(sim.reset({{30.0f, 2.0f, 0.0f}, 0.0f}), std::invalid_argument);
 }
 
-TEST(Expert, ReachesTheGoalInAll200GeneratedEpisodes) {
+class ExpertKinds : public ::testing::TestWithParam<sp::ExpertKind> {};
+
+TEST_P(ExpertKinds, ReachesTheGoalInAll200GeneratedEpisodes) {
+  const sp::ExpertConfig ec = GetParam() == sp::ExpertKind::legacy ? sp::ExpertConfig::legacy() : sp::ExpertConfig{};
   sp::SimulatorConfig c;
   c.render = false;
   c.max_steps = 500;
-  int episodes = 0, steps_total = 0;
+  int episodes = 0, steps_total = 0, turns = 0, reversals = 0;
   for (std::uint64_t seed = 0; seed < 10; ++seed) {
     const sp::Scene scene = sp::generate_apartment(seed);
     sp::Simulator sim(scene, c);
@@ -202,18 +206,26 @@ TEST(Expert, ReachesTheGoalInAll200GeneratedEpisodes) {
     ASSERT_EQ(eps.size(), 20u);
     for (const auto& ep : eps) {
       SCOPED_TRACE(ep.episode_id);
-      const sp::ShortestPathExpert expert(sim.navgrid(), ep.goals[0].position.head<2>(), ep.goals[0].radius);
+      const sp::ShortestPathExpert expert(sim.navgrid(), ep.goals[0].position.head<2>(), ep.goals[0].radius, ec);
       sim.reset({ep.start_position, ep.start_yaw});
       int forward = 0;
-      sp::Action a = sp::Action::stop;
+      sp::Action a = sp::Action::stop, last_turn = sp::Action::stop;
       while (!sim.done()) {
         a = expert.next_action(sim.state().position.head<2>(), sim.state().yaw);
         forward += a == sp::Action::move_forward;
+        if (a == sp::Action::turn_left || a == sp::Action::turn_right) {
+          ++turns;
+          reversals += last_turn != sp::Action::stop && a != last_turn;
+          last_turn = a;
+        }
         sim.step(a);
       }
       EXPECT_EQ(a, sp::Action::stop) << "ran out of steps";
       const float left = expert.distance_to_goal(sim.state().position.head<2>());
       EXPECT_LE(left, expert.stop_distance()) << "stopped " << left << " m from the goal";
+      if (ec.kind == sp::ExpertKind::sight) {
+        EXPECT_TRUE(expert.goal_in_view(sim.state().position.head<2>(), sim.state().yaw)) << "stopped facing away";
+      }
       EXPECT_LE(left, ep.goals[0].radius);
       // Near-shortest: forward moves cover at most 25 % more than the geodesic distance (+1 m).
       EXPECT_LE(forward * c.forward_step, 1.25f * ep.geodesic_distance + 1.0f);
@@ -223,6 +235,69 @@ TEST(Expert, ReachesTheGoalInAll200GeneratedEpisodes) {
   }
   EXPECT_EQ(episodes, 200);
   RecordProperty("mean_steps", steps_total / episodes);
+  // A reversal is a turn whose direction differs from the previous turn's in the episode. The
+  // sight expert's dead band and deterministic turn-around keep them rare (issue 17's gate: < 10 %).
+  const double reversal_share = turns ? static_cast<double>(reversals) / turns : 0.0;
+  RecordProperty("turn_reversal_share", std::to_string(reversal_share));
+  if (ec.kind == sp::ExpertKind::sight) {
+    EXPECT_LT(reversal_share, 0.10) << reversals << " of " << turns << " turns";
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Expert, ExpertKinds, ::testing::Values(sp::ExpertKind::sight, sp::ExpertKind::legacy),
+                         [](const ::testing::TestParamInfo<sp::ExpertKind>& p) {
+                           return std::string(sp::expert_kind_name(p.param));
+                         });
+
+TEST(Expert, SightExpertTurnsToFaceTheGoalBeforeStopping) {
+  const sp::Scene scene = sp::generate_apartment(3);
+  sp::SimulatorConfig c;
+  c.render = false;
+  sp::Simulator sim(scene, c);
+  const auto eps = sp::generate_episodes(scene, sim.navgrid(), sp::Split::train, 0, 5);
+  ASSERT_FALSE(eps.empty());
+  const Eigen::Vector2f goal = eps[0].goals[0].position.head<2>();
+  const sp::ShortestPathExpert expert(sim.navgrid(), goal, 3.0f);
+  // Stand 0.8 m from the goal on a free side of it, facing straight away from it.
+  std::optional<Eigen::Vector2f> stand;
+  for (int k = 0; k < 8 && !stand; ++k) {
+    const float t = static_cast<float>(k) * 3.14159265f / 4.0f;
+    const Eigen::Vector2f p = goal + 0.8f * Eigen::Vector2f(std::cos(t), std::sin(t));
+    if (sim.navgrid().navigable_at(p) && expert.distance_to_goal(p) <= 1.0f) stand = p;
+  }
+  ASSERT_TRUE(stand.has_value()) << "no free cell 0.8 m around the goal";
+  const Eigen::Vector2f to = goal - *stand;
+  float yaw = std::atan2(to.y(), to.x()) + 3.14159265f;
+  EXPECT_FALSE(expert.goal_in_view(*stand, yaw));
+  int turns = 0;
+  sp::Action a = expert.next_action(*stand, yaw);
+  sp::Action first = a;
+  while (a == sp::Action::turn_left || a == sp::Action::turn_right) {
+    EXPECT_EQ(a, first) << "changed turn direction";
+    yaw += (a == sp::Action::turn_left ? 1.0f : -1.0f) * c.turn_angle;
+    ++turns;
+    ASSERT_LE(turns, 12) << "turned more than 180 degrees";
+    a = expert.next_action(*stand, yaw);
+  }
+  // Facing away exactly is the turn-around tie: always resolved to the left.
+  EXPECT_EQ(first, sp::Action::turn_left);
+  EXPECT_GE(turns, 10);  // 180 deg less the 30 deg face tolerance, in 15 deg turns
+  EXPECT_EQ(a, sp::Action::stop);
+  EXPECT_TRUE(expert.goal_in_view(*stand, yaw));
+}
+
+TEST(Expert, KindsParseAndBadSettingsAreNamed) {
+  EXPECT_EQ(sp::parse_expert_kind("legacy"), sp::ExpertKind::legacy);
+  EXPECT_EQ(sp::parse_expert_kind("sight"), sp::ExpertKind::sight);
+  EXPECT_THROW(sp::parse_expert_kind("oracle"), std::invalid_argument);
+  sp::ExpertConfig ec;
+  ec.dead_band = -0.1f;
+  try {
+    ec.validate();
+    FAIL() << "negative dead band accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("dead_band"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Expert, RunExpertMatchesTheManualLoopAndReplays) {

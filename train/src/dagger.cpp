@@ -93,7 +93,8 @@ DaggerReport run_dagger(const TrainConfig& cfg, const model::Bagel& policy, cons
     if (!ep) continue;
     ++rep.episodes;
     const auto& goal = ep->episode.goals.at(0);
-    const spatial::ShortestPathExpert expert(sim.navgrid(), goal.position.head<2>(), goal.radius);
+    // The corpus' own expert (nav.expert of its corpus.json), so relabels match the corpus labels.
+    const spatial::ShortestPathExpert expert = data::corpus_expert(scene, sim, ep->episode, ep->goal_object, nc);
     const float cam_h = sim.config().camera_height;
     const auto intr = sim.intrinsics();
     spatial::Tsdf tsdf(data::corpus_tsdf_config(nc.voxel_size));

@@ -52,6 +52,11 @@ inline constexpr const char* kCheckpointCorpusFile = "corpus.json";
 // naming a field of the wrong type. Validates both configs afterwards.
 std::vector<std::string> apply_corpus_settings(const nlohmann::json& corpus_config, NavConfig& nav,
                                                StaticConfig& statics);
+// The expert settings as corpus.json records them ("nav.expert": kind, stop_distance and lookahead
+// in metres, dead_band_deg, face_tolerance_deg) and back; from_json starts from the kind's
+// defaults and throws std::invalid_argument naming an unknown key or a bad value.
+nlohmann::json expert_json(const spatial::ExpertConfig& expert);
+spatial::ExpertConfig expert_from_json(const nlohmann::json& j);
 // The JSON file at `path`, or null when it does not exist; throws std::runtime_error naming the
 // path when it exists but is not valid JSON.
 nlohmann::json read_json_or_null(const std::string& path);

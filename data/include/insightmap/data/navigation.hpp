@@ -18,6 +18,7 @@
 #include "insightmap/data/language.hpp"
 
 #include "insightmap/spatial/episode.hpp"
+#include "insightmap/spatial/expert.hpp"
 #include "insightmap/spatial/map_render.hpp"
 #include "insightmap/spatial/scene.hpp"
 #include "insightmap/spatial/simulator.hpp"
@@ -50,8 +51,16 @@ struct NavConfig {
   int max_attempts = 300;         // start/goal draws per episode before giving up
   tasks::MapVariant map_variant = tasks::MapVariant::full;
   tasks::MacroConfig macro;
+  // The expert whose actions are the labels (its forward step and turn angle are taken from the
+  // simulator). Corpora built before it was recorded read back as ExpertConfig::legacy().
+  spatial::ExpertConfig expert;
   void validate() const;          // throws std::invalid_argument naming the field and value
 };
+
+// The expert of a navigation corpus on `sim` for the goal of `ep` (look-at: the goal object's
+// centre when `scene` has it): config.expert with the simulator's motion.
+spatial::ShortestPathExpert corpus_expert(const spatial::Scene& scene, const spatial::Simulator& sim,
+                                          const spatial::Episode& episode, int goal_object, const NavConfig& config);
 
 // Simulator settings the corpus uses (no per-step rendering; replay renders macro states only).
 spatial::SimulatorConfig nav_simulator_config(const NavConfig& config);

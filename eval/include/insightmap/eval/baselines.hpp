@@ -31,7 +31,8 @@ tasks::MacroAction macro_of_index(int index, int max_steps);  // inverse of the 
 
 std::unique_ptr<NavPolicy> make_random_policy(std::vector<double> frequencies, const tasks::MacroConfig& macro);
 std::unique_ptr<NavPolicy> make_forward_policy(const tasks::MacroConfig& macro);
-std::unique_ptr<NavPolicy> make_expert_policy(const tasks::MacroConfig& macro);
+// Follows the episode's recorded plan, then the corpus' expert (nav.expert) from where it left it.
+std::unique_ptr<NavPolicy> make_expert_policy(const data::NavConfig& nav);
 // `name` is "model" or "blind" (only the label differs; the harness swaps the instruction).
 std::unique_ptr<NavPolicy> make_model_policy(const LoadedModel& model, const std::string& name, int decode_tokens);
 

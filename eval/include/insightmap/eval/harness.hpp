@@ -62,6 +62,10 @@ struct HarnessConfig {
   int figure_episodes = 2;                  // Fig.-4 figures per navigation policy
   int mfa_scenes = 2;                       // train scenes whose answers give the MFA baseline
   int decode_tokens = 24;                   // max new tokens per navigation reply (answers: 32, boxes: 64)
+  // A corpus directory: navigation episodes are that corpus' own (its episodes on each scene,
+  // rebuilt from the examples' metadata, the trajectory replayed in the simulator) instead of
+  // freshly drawn ones, e.g. to measure closed-loop SR on the training episodes themselves.
+  std::string episodes_from;
   data::NavConfig nav;                      // corpus navigation settings (TSDF, map, history)
   data::StaticConfig statics;               // corpus static-task settings
   std::string split_label() const;          // split, or "seeds_A-B" for explicit scenes

@@ -78,6 +78,11 @@ class NavGrid {
   // Geodesic distance (metres) from the goal cell to every cell (kUnreachable where unreachable).
   // Throws std::invalid_argument if goal_xy does not snap to a navigable cell within 1 m.
   std::vector<float> distance_field(const Eigen::Vector2f& goal_xy) const;
+  // A steering field: Dijkstra where a step into a cell costs its length times
+  // 1 + weight * max(0, 1 - clearance / clearance_ref), so its downhill path keeps clear of
+  // obstacles where the space allows (corridor centres, door middles) instead of hugging them.
+  // Not a distance (use distance_field for metres); same reachability as distance_field.
+  std::vector<float> steering_field(const Eigen::Vector2f& goal_xy, float clearance_ref, float weight) const;
   // Point-to-point geodesic distance (both ends snapped to the nearest navigable cell;
   // kUnreachable if disconnected). Adds the Euclidean snapping offsets.
   float geodesic_distance(const Eigen::Vector2f& a_xy, const Eigen::Vector2f& b_xy) const;
@@ -100,7 +105,8 @@ class NavGrid {
 
 // Dijkstra over an arbitrary 8-connected mask (the algorithm behind distance_field); exposed so the
 // tests can compare it to a brute-force reference. Returns distances in cells (1, sqrt 2 steps).
+// `cell_cost` (optional, one per cell, >= 1) multiplies the length of every step into that cell.
 std::vector<float> grid_dijkstra(int width, int height, const std::vector<std::uint8_t>& navigable,
-                                 int goal_ix, int goal_iy);
+                                 int goal_ix, int goal_iy, const std::vector<float>* cell_cost = nullptr);
 
 }  // namespace insightmap::spatial
