@@ -11,3 +11,4 @@ set_tests_properties(test_data_cli_bad_range PROPERTIES WILL_FAIL TRUE)
 insightmap_add_command_test(test_data_cli_build_stats_sheet
   COMMAND sh -c "rm -rf '${CMAKE_BINARY_DIR}/tmp-data-cli' && '$<TARGET_FILE:insightmap-data>' build --out '${CMAKE_BINARY_DIR}/tmp-data-cli' --scenes 0-1 --examples 30 --workers 2 --seed 3 --quiet && '$<TARGET_FILE:insightmap-data>' stats '${CMAKE_BINARY_DIR}/tmp-data-cli' && '$<TARGET_FILE:insightmap-data>' sheet '${CMAKE_BINARY_DIR}/tmp-data-cli' --out '${CMAKE_BINARY_DIR}/tmp-data-cli/sheet.png' && test -s '${CMAKE_BINARY_DIR}/tmp-data-cli/sheet.png' && '$<TARGET_FILE:insightmap-data>' text '${CMAKE_BINARY_DIR}/tmp-data-cli' --out '${CMAKE_BINARY_DIR}/tmp-data-cli/text.txt' && grep -q 'Instruction: ' '${CMAKE_BINARY_DIR}/tmp-data-cli/text.txt'"
   LABELS integration TIMEOUT 300)
+insightmap_add_test(test_data_audit SOURCES test_data_audit.cpp DEPS insightmap::data LABELS unit TIMEOUT 120)
