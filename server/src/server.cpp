@@ -83,7 +83,7 @@ Server::Server(const ServerConfig& config, EngineFactory factory)
 
 Server::~Server() {
   if (transport_) transport_->stop();
-  if (scheduler_) scheduler_->stop();
+  if (scheduler_owner_) scheduler_owner_->stop();
 }
 
 void Server::start() {
@@ -101,11 +101,14 @@ void Server::start() {
   transport_->start();
   const auto t0 = Clock::now();
   auto engine = factory_(config_, config_.checkpoint);
-  scheduler_ = std::make_unique<Scheduler>(std::move(engine), config_.scheduler, metrics_);
-  scheduler_->start();
+  scheduler_owner_ = std::make_unique<Scheduler>(std::move(engine), config_.scheduler, metrics_);
+  scheduler_owner_->start();
+  // Publication: endpoint threads see either null or the started scheduler (never a half-built
+  // unique_ptr); READY follows, so a request that passed the READY gate finds it non-null.
+  scheduler_.store(scheduler_owner_.get(), std::memory_order_release);
   metrics_.set("insightmap_model_load_seconds", "", ms_since(t0) / 1e3);
   health_ = wire::READY;
-  const auto m = scheduler_->model();
+  const auto m = scheduler_owner_->model();
   log_event("info", "ready",
             {{"domain", config_.domain}, {"qos", config_.qos}, {"metrics_port", metrics_port()},
              {"checkpoint", m.checkpoint}, {"model", m.name}, {"parameters", m.num_parameters},
@@ -120,11 +123,12 @@ Clock::time_point Server::last_request() const {
 
 void Server::drain() {
   health_ = wire::DRAINING;
-  log_event("info", "draining", {{"queued_interactive", scheduler_ ? scheduler_->stats().queued[0] : 0},
-                                 {"queued_batch", scheduler_ ? scheduler_->stats().queued[1] : 0}});
-  if (scheduler_) scheduler_->drain();
+  Scheduler* sched = scheduler();
+  log_event("info", "draining", {{"queued_interactive", sched ? sched->stats().queued[0] : 0},
+                                 {"queued_batch", sched ? sched->stats().queued[1] : 0}});
+  if (sched) sched->drain();
   if (transport_) transport_->stop();
-  if (scheduler_) scheduler_->stop();
+  if (sched) sched->stop();
   log_event("info", "drained", {{"replies", replies_.load()}});
 }
 
@@ -138,8 +142,9 @@ void Server::tick() {
 
 wire::ModelInfo Server::model_info() const {
   wire::ModelInfo info;
-  if (!scheduler_) return info;
-  const auto m = scheduler_->model();
+  Scheduler* sched = scheduler();
+  if (!sched) return info;
+  const auto m = sched->model();
   info.checkpoint(m.checkpoint);
   info.name(m.name);
   info.hidden_size(static_cast<uint32_t>(m.hidden_size));
@@ -199,7 +204,12 @@ void Server::handle(wire::Request&& req, bool overloaded) {
     const bool model_kind = req.kind() == wire::REQ_ACT || req.kind() == wire::REQ_OBSERVE_ACT ||
                             req.kind() == wire::REQ_QA || req.kind() == wire::REQ_GROUND ||
                             req.kind() == wire::REQ_IMAGINE || req.kind() == wire::REQ_RELOAD;
-    if (model_kind && health_.load() != wire::READY) {
+    // Everything that reaches the scheduler is behind this gate: model work and reload need READY;
+    // cancel needs the published scheduler (during LOADING nothing can be queued and the scheduler
+    // does not exist yet; while DRAINING, cancelling queued work is still allowed).
+    const bool gated = model_kind ? health_.load() != wire::READY
+                                  : req.kind() == wire::REQ_CANCEL && scheduler() == nullptr;
+    if (gated) {
       reply_error(req, t0, wire::REJECTED, "",
                   health_.load() == wire::LOADING ? "server is loading the model" : "server is draining",
                   config_.scheduler.retry_after_ms * 4);
@@ -301,7 +311,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
         return;
       }
       case wire::REQ_CANCEL: {
-        if (!scheduler_->cancel({req.id().client_id(), req.cancel().seq()})) {
+        if (!scheduler()->cancel({req.id().client_id(), req.cancel().seq()})) {
           reply_error(req, t0, wire::NOT_FOUND, "cancel.seq",
                       "request " + std::to_string(req.cancel().seq()) + " of this client is not queued or running");
           return;
@@ -313,7 +323,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
       case wire::REQ_RELOAD: {
         const std::string dir = req.reload().checkpoint_dir().empty() ? config_.checkpoint : req.reload().checkpoint_dir();
         auto keep = std::make_shared<wire::Request>(req);
-        scheduler_->reload([this, dir] { return factory_(config_, dir); },
+        scheduler()->reload([this, dir] { return factory_(config_, dir); },
                            [this, keep, t0](const std::string& error) {
                              if (!error.empty()) {
                                reply_error(*keep, t0, wire::INTERNAL, "reload.checkpoint_dir", error);
@@ -345,8 +355,8 @@ void Server::on_status(const wire::Request& req, Clock::time_point t0) {
   s.sessions(static_cast<uint32_t>(sessions_.size()));
   s.scenes(static_cast<uint32_t>(scenes_.size()));
   s.model(model_info());
-  if (scheduler_) {
-    const auto st = scheduler_->stats();
+  if (Scheduler* sched = scheduler()) {
+    const auto st = sched->stats();
     for (int p = 0; p < kNumPriorities; ++p) {
       wire::QueueDepth q;
       q.name(p == 0 ? "interactive" : "batch");
@@ -563,7 +573,7 @@ void Server::submit(const wire::Request& req, Clock::time_point t0, Job job, dou
     }
     reply(r, *keep, t0);
   };
-  const auto sr = scheduler_->submit(std::move(job));
+  const auto sr = scheduler()->submit(std::move(job));
   if (sr.status != SubmitStatus::accepted) {
     metrics_.add("insightmap_requests_total",
                  std::string("task=\"") + task_name(task_of(req.kind(), req)) + "\",outcome=\"rejected\"");

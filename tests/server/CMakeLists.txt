@@ -1,6 +1,6 @@
 # Tests of server/. DDS domains (docs/development.md: 110-149 for server and client tests):
 #   110 nav episode, 111 QA + grounding, 112 eight clients, 113 queue/deadline/supersession,
-#   114 malformed frames, 115 bounded mode, 116-117 batch QA (cached / uncached).
+#   114 malformed frames, 115 bounded mode, 116-117 batch QA (cached / uncached), 124 requests during the model load.
 # The end-to-end tests run insightmapd-testengine: the same server core and main
 # (run_insightmapd) with the test engine of test_engine.hpp instead of the BAGEL engine.
 

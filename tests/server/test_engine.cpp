@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <sstream>
 #include <stdexcept>
+#include <thread>
 
 namespace insightmap::server::test_support {
 
@@ -183,9 +184,13 @@ class TestEngine : public Engine {
 TestEngineConfig test_engine_config_from_env() {
   TestEngineConfig c;
   if (const char* v = std::getenv("INSIGHTMAP_TEST_ENGINE_US_PER_TOKEN")) c.us_per_token = std::atof(v);
+  if (const char* v = std::getenv("INSIGHTMAP_TEST_ENGINE_LOAD_MS")) c.load_ms = std::atoi(v);
   return c;
 }
 
-std::unique_ptr<Engine> make_test_engine(const TestEngineConfig& config) { return std::make_unique<TestEngine>(config); }
+std::unique_ptr<Engine> make_test_engine(const TestEngineConfig& config) {
+  if (config.load_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(config.load_ms));
+  return std::make_unique<TestEngine>(config);
+}
 
 }  // namespace insightmap::server::test_support

@@ -40,9 +40,11 @@ struct TestEngineConfig {
   int tokens_per_view = 16;
   std::string checkpoint = "test-engine";
   std::shared_ptr<EngineLog> log;  // null: nothing recorded
+  int load_ms = 0;                 // make_test_engine sleeps this long (a model load, for LOADING tests)
 };
 
-// Reads INSIGHTMAP_TEST_ENGINE_US_PER_TOKEN from the environment when set.
+// Reads INSIGHTMAP_TEST_ENGINE_US_PER_TOKEN and INSIGHTMAP_TEST_ENGINE_LOAD_MS from the environment
+// when set.
 TestEngineConfig test_engine_config_from_env();
 
 std::unique_ptr<Engine> make_test_engine(const TestEngineConfig& config);

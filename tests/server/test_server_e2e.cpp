@@ -486,3 +486,48 @@ TEST(ServerE2E, BadFlagsExitNonZeroWithOneLineReason) {
   ServerProcess bad_qos(server_binary(), {"--qos", "carrier-pigeon", "--metrics-port", "-1"});
   EXPECT_EQ(bad_qos.wait(20s), 1);
 }
+
+// Issue 18: the transport answers while the engine loads. Every request kind a client can send
+// during LOADING gets an answer (status/handshake: LOADING; cancel and model work: REJECTED with a
+// retry-after) and none of them touches the scheduler before it exists.
+TEST(ServerE2E, RequestsDuringModelLoadAreAnsweredAndNeverCrashTheServer) {
+  const int domain = 124;
+  ServerProcess server(server_binary(), server_args(domain), {"INSIGHTMAP_TEST_ENGINE_LOAD_MS=6000"});
+  TestClient c(domain, "early-bird");
+  ASSERT_TRUE(c.wait_for_server(20s));
+
+  auto status = c.call(make_request(wire::REQ_STATUS), 10s);
+  ASSERT_EQ(status.error(), wire::OK) << status.error_message();
+  ASSERT_EQ(status.status().health(), wire::LOADING) << "the 6 s load should still be running";
+  EXPECT_TRUE(status.status().queues().empty());
+  auto hs = c.call(make_request(wire::REQ_HANDSHAKE), 10s);
+  EXPECT_EQ(hs.error(), wire::OK) << hs.error_message();
+  EXPECT_TRUE(hs.handshake().model().name().empty());
+
+  auto cancel = make_request(wire::REQ_CANCEL);
+  cancel.cancel().seq(1);
+  auto cr = c.call(cancel, 10s);
+  EXPECT_EQ(cr.error(), wire::REJECTED) << cr.error_message();
+  EXPECT_GT(cr.retry_after_ms(), 0u);
+  auto reload = make_request(wire::REQ_RELOAD);
+  auto rr = c.call(reload, 10s);
+  EXPECT_EQ(rr.error(), wire::REJECTED) << rr.error_message();
+  // A status storm while the main thread publishes the scheduler (the race of on_status).
+  for (int i = 0; i < 20; ++i) {
+    auto s = c.call(make_request(wire::REQ_STATUS), 10s);
+    EXPECT_EQ(s.error(), wire::OK);
+    auto k = make_request(wire::REQ_CANCEL);
+    k.cancel().seq(1);
+    auto kr = c.call(k, 10s);
+    EXPECT_TRUE(kr.error() == wire::REJECTED || kr.error() == wire::NOT_FOUND) << kr.error_message();
+    std::this_thread::sleep_for(100ms);
+  }
+  ASSERT_TRUE(server.running()) << "the server died on a request during LOADING";
+  wait_ready(c, 60s, &server);
+  auto k = make_request(wire::REQ_CANCEL);
+  k.cancel().seq(12345);
+  auto kr = c.call(k, 10s);
+  EXPECT_EQ(kr.error(), wire::NOT_FOUND) << kr.error_message();
+  EXPECT_EQ(kr.error_field(), "cancel.seq");
+  EXPECT_EQ(server.stop(), 0);
+}

@@ -3,7 +3,9 @@
 //
 // Health: LOADING (engine being built and warmed up) -> READY -> DRAINING (SIGINT/SIGTERM or a
 // bounded mode's limit: new model requests are REJECTED, queued/running ones finish or expire)
-// -> exit 0.
+// -> exit 0. The transport answers from the start of LOADING: handshake and status say LOADING,
+// everything that needs the scheduler (model work, cancel, reload) is REJECTED with retry-after
+// until READY.
 #pragma once
 
 #include "insightmap/server/config.hpp"
@@ -57,13 +59,18 @@ class Server {
   void on_status(const wire::Request& req, Clock::time_point t0);
   void submit(const wire::Request& req, Clock::time_point t0, Job job, double decode_ms, double memory_ms);
   wire::ModelInfo model_info() const;
+  // The scheduler once start() has published it (null while LOADING). Endpoint threads read it
+  // only through this acquire load: start() builds the scheduler in scheduler_owner_ and then
+  // stores the pointer with release, so a non-null value points at a fully started scheduler.
+  Scheduler* scheduler() const { return scheduler_.load(std::memory_order_acquire); }
 
   ServerConfig config_;
   EngineFactory factory_;
   Metrics metrics_;
   SessionStore sessions_;
   SceneStore scenes_;
-  std::unique_ptr<Scheduler> scheduler_;
+  std::unique_ptr<Scheduler> scheduler_owner_;  // written by start() only, before the publication
+  std::atomic<Scheduler*> scheduler_{nullptr};
   std::unique_ptr<DdsTransport> transport_;
   std::unique_ptr<MetricsHttpServer> http_;
   std::atomic<wire::HealthState> health_{wire::LOADING};
