@@ -6,7 +6,9 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <cctype>
+#include <cstdint>
 #include <cmath>
 #include <mutex>
 #include <cstring>
@@ -65,20 +67,109 @@ void check_raw_bytes(const wire::Image& image, const std::string& field, size_t 
                                           "x" + std::to_string(bytes_per_pixel) + " needs " + std::to_string(want));
 }
 
+std::string hex_prefix(const std::vector<uint8_t>& b) {
+  static const char* digits = "0123456789abcdef";
+  std::string out;
+  for (std::size_t i = 0; i < std::min<std::size_t>(b.size(), 8); ++i) {
+    if (i) out += ' ';
+    out += digits[b[i] >> 4];
+    out += digits[b[i] & 15];
+  }
+  return out;
+}
+
+std::uint32_t be32(const uint8_t* p) {
+  return (std::uint32_t{p[0]} << 24) | (std::uint32_t{p[1]} << 16) | (std::uint32_t{p[2]} << 8) | std::uint32_t{p[3]};
+}
+
+bool is_png(const std::vector<uint8_t>& b) {
+  static const uint8_t sig[8] = {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A};
+  return b.size() >= 8 && std::memcmp(b.data(), sig, 8) == 0;
+}
+bool is_jpeg(const std::vector<uint8_t>& b) { return b.size() >= 3 && b[0] == 0xFF && b[1] == 0xD8 && b[2] == 0xFF; }
+
+// The size a PNG declares: its first chunk must be IHDR (PNG spec 5.2), width and height at bytes 16..23.
+cv::Size png_header_size(const std::vector<uint8_t>& b, const std::string& field) {
+  if (b.size() < 24 || be32(b.data() + 8) != 13 || std::memcmp(b.data() + 12, "IHDR", 4) != 0)
+    throw FieldError(field + ".data", "has a PNG signature but no IHDR header in its first 24 bytes (" +
+                                          std::to_string(b.size()) + " bytes in all)");
+  const std::uint32_t w = be32(b.data() + 16), h = be32(b.data() + 20);
+  // PNG allows up to 2^31-1; anything over the limit is refused below, so clamp for the int.
+  return {static_cast<int>(std::min<std::uint32_t>(w, 0x7FFFFFFFu)), static_cast<int>(std::min<std::uint32_t>(h, 0x7FFFFFFFu))};
+}
+
+// The size a JPEG declares in its first frame header (SOF0..SOF15 but DHT C4, JPG C8, DAC CC),
+// walking the marker segments from SOI. Scan data (SOS) or EOI before any SOF is refused.
+cv::Size jpeg_header_size(const std::vector<uint8_t>& b, const std::string& field) {
+  std::size_t i = 2;
+  while (i < b.size()) {
+    if (b[i] != 0xFF)
+      throw FieldError(field + ".data", "JPEG: expected a marker at byte " + std::to_string(i) + ", found 0x" +
+                                            hex_prefix({b[i]}));
+    while (i < b.size() && b[i] == 0xFF) ++i;  // fill bytes
+    if (i >= b.size()) break;
+    const uint8_t m = b[i++];
+    if (m == 0xD8 || m == 0x01 || (m >= 0xD0 && m <= 0xD7)) continue;  // markers without a length
+    if (m == 0xD9 || m == 0xDA)
+      throw FieldError(field + ".data", "JPEG has no frame header (SOF) before its scan data");
+    if (i + 2 > b.size()) break;
+    const std::size_t len = (std::size_t{b[i]} << 8) | b[i + 1];
+    if (len < 2) throw FieldError(field + ".data", "JPEG segment at byte " + std::to_string(i) + " has length " + std::to_string(len) + " (< 2)");
+    if (m >= 0xC0 && m <= 0xCF && m != 0xC4 && m != 0xC8 && m != 0xCC) {
+      if (len < 7 || i + 7 > b.size()) break;
+      const int h = (b[i + 3] << 8) | b[i + 4], w = (b[i + 5] << 8) | b[i + 6];
+      return {w, h};
+    }
+    i += len;
+  }
+  throw FieldError(field + ".data", "JPEG ends (" + std::to_string(b.size()) + " bytes) before its frame header (SOF)");
+}
+
+// Compressed images: the format is checked by magic bytes against the label (only PNG and JPEG
+// ever reach OpenCV: its TIFF, JPEG 2000, WebP, GDAL... readers would otherwise take any payload
+// labelled PNG) and the size the header declares against the limits and the message's
+// width/height BEFORE cv::imdecode allocates anything, so a few-kB file declaring 30000x30000 is
+// refused without decoding. OPENCV_IO_MAX_IMAGE_PIXELS (set by insightmapd at start, see
+// docs/server.md) is the second wall should a header lie in a way this check misses.
 cv::Mat decode_compressed(const wire::Image& image, const std::string& field, int flags, const ImageLimits& limits) {
-  if (image.data().empty()) throw FieldError(field + ".data", "is empty");
-  const cv::Mat buf(1, static_cast<int>(image.data().size()), CV_8UC1, const_cast<uint8_t*>(image.data().data()));
-  cv::Mat out = cv::imdecode(buf, flags);
-  if (out.empty()) throw FieldError(field + ".data", "is not a decodable image");
-  if (out.cols > limits.max_width || out.rows > limits.max_height)
-    throw FieldError(field + ".data", "decodes to " + std::to_string(out.cols) + "x" + std::to_string(out.rows) +
-                                          ", over the limit " + std::to_string(limits.max_width) + "x" +
-                                          std::to_string(limits.max_height));
-  if ((image.width() && static_cast<int>(image.width()) != out.cols) ||
-      (image.height() && static_cast<int>(image.height()) != out.rows))
+  const auto& b = image.data();
+  if (b.empty()) throw FieldError(field + ".data", "is empty");
+  cv::Size declared;
+  const char* format = image.encoding() == wire::ENC_PNG ? "PNG" : "JPEG";
+  if (image.encoding() == wire::ENC_PNG && is_png(b)) {
+    declared = png_header_size(b, field);
+  } else if (image.encoding() == wire::ENC_JPEG && is_jpeg(b)) {
+    declared = jpeg_header_size(b, field);
+  } else {
+    const std::string seen = is_png(b) ? " (it is a PNG)" : is_jpeg(b) ? " (it is a JPEG)" : "";
+    throw FieldError(field + ".data", std::string("is labelled ") + (image.encoding() == wire::ENC_PNG ? "ENC_PNG" : "ENC_JPEG") +
+                                          " but does not start with the " + format + " signature (first bytes " +
+                                          hex_prefix(b) + ")" + seen + "; only PNG and JPEG are decoded");
+  }
+  if (declared.width < 1 || declared.height < 1 || declared.width > limits.max_width ||
+      declared.height > limits.max_height)
+    throw FieldError(field + ".data", std::string(format) + " header declares " + std::to_string(declared.width) + "x" +
+                                          std::to_string(declared.height) + "; valid: 1x1 to " +
+                                          std::to_string(limits.max_width) + "x" + std::to_string(limits.max_height));
+  if ((image.width() && image.width() != static_cast<uint32_t>(declared.width)) ||
+      (image.height() && image.height() != static_cast<uint32_t>(declared.height)))
     throw FieldError(field + ".width", "says " + std::to_string(image.width()) + "x" + std::to_string(image.height()) +
-                                           " but the data decodes to " + std::to_string(out.cols) + "x" +
-                                           std::to_string(out.rows));
+                                           " but the " + format + " header declares " + std::to_string(declared.width) +
+                                           "x" + std::to_string(declared.height));
+  const cv::Mat buf(1, static_cast<int>(b.size()), CV_8UC1, const_cast<uint8_t*>(b.data()));
+  cv::Mat out;
+  try {
+    // EXIF orientation is ignored: the pixels are the sensor's, as the intrinsics are, and the
+    // decoded size is the size the header declared.
+    out = cv::imdecode(buf, flags | cv::IMREAD_IGNORE_ORIENTATION);
+  } catch (const cv::Exception& e) {
+    throw FieldError(field + ".data", std::string("is not a decodable ") + format + ": " + e.what());
+  }
+  if (out.empty()) throw FieldError(field + ".data", std::string("is not a decodable ") + format);
+  if (out.cols != declared.width || out.rows != declared.height)
+    throw FieldError(field + ".data", "decodes to " + std::to_string(out.cols) + "x" + std::to_string(out.rows) +
+                                          " but its header declares " + std::to_string(declared.width) + "x" +
+                                          std::to_string(declared.height));
   return out;
 }
 

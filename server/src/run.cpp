@@ -10,8 +10,12 @@
 #include <unistd.h>
 
 #include <atomic>
-
+#include <cerrno>
+#include <cstdint>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
 #include <iostream>
 
 namespace insightmap::server {
@@ -24,6 +28,27 @@ extern "C" void on_signal(int sig) {
   const char c = 1;
   [[maybe_unused]] const ssize_t n = ::write(g_signal_pipe[1], &c, 1);
 }
+// The second wall against decompression bombs (the first: protocol::decode_rgb/decode_depth check
+// the PNG/JPEG header before decoding). OpenCV reads OPENCV_IO_MAX_IMAGE_PIXELS once, into a
+// namespace-scope static of libopencv_imgcodecs initialised when the library loads, i.e. before
+// main: a setenv() here would be too late. So when the variable is unset or above `pixels`
+// (max_image_px squared), the process sets it and re-executes itself (same pid, same argv) before
+// it has started any DDS entity or thread of its own. A smaller value already in the environment is
+// kept. Returns 0 to go on (the wall is in force), 1 after a one-line reason when execv failed.
+int reexec_with_pixel_wall(char** argv, std::uint64_t pixels) {
+  if (const char* v = std::getenv("OPENCV_IO_MAX_IMAGE_PIXELS")) {
+    char* end = nullptr;
+    const unsigned long long have = std::strtoull(v, &end, 10);
+    if (end != v && *end == '\0' && have > 0 && have <= pixels) return 0;
+  }
+  const std::string value = std::to_string(pixels);
+  ::setenv("OPENCV_IO_MAX_IMAGE_PIXELS", value.c_str(), 1);
+  ::execv("/proc/self/exe", argv);
+  std::cerr << "insightmapd: cannot re-execute itself to set OPENCV_IO_MAX_IMAGE_PIXELS=" << value << " ("
+            << std::strerror(errno) << "); start it with that variable set\n";
+  return 1;
+}
+
 }  // namespace
 
 int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::string& engine_description) {
@@ -78,6 +103,15 @@ int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::str
     if (!log_level.empty()) config.log_level = log_level;
     if (!decode_weights.empty()) config.decode_weights = decode_weights;
     config.validate();
+  } catch (const std::exception& e) {
+    std::cerr << "insightmapd: " << e.what() << "\n";
+    return 1;
+  }
+  if (!print_config) {
+    const std::uint64_t pixels = static_cast<std::uint64_t>(config.max_image_px) * static_cast<std::uint64_t>(config.max_image_px);
+    if (reexec_with_pixel_wall(argv, pixels) != 0) return 1;
+  }
+  try {
     set_log_level(config.log_level);
     const auto changed = apply_checkpoint_corpus(config);
     if (!changed.empty()) {

@@ -7,8 +7,11 @@
 #include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include <cmath>
+#include <cstdint>
+#include <functional>
 #include <limits>
 
 using namespace insightmap;
@@ -34,6 +37,60 @@ std::string field_of(const std::function<void()>& f) {
     return e.field;
   }
   return "<no error>";
+}
+std::string message_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "<no error>";
+}
+
+// CRC-32 of PNG chunks (ISO 3309, the polynomial libpng checks), so a forged header is a valid PNG
+// header and only its declared size is hostile.
+std::uint32_t crc32(const std::uint8_t* p, std::size_t n) {
+  std::uint32_t c = 0xFFFFFFFFu;
+  for (std::size_t i = 0; i < n; ++i) {
+    c ^= p[i];
+    for (int k = 0; k < 8; ++k) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+  }
+  return c ^ 0xFFFFFFFFu;
+}
+void put_be32(std::vector<std::uint8_t>& b, std::size_t at, std::uint32_t v) {
+  for (int k = 0; k < 4; ++k) b[at + static_cast<std::size_t>(k)] = static_cast<std::uint8_t>(v >> (24 - 8 * k));
+}
+// A real PNG of a small image whose IHDR is rewritten to declare width x height (CRC fixed): the
+// few-kB decompression bomb of issue 18.
+wire::Image png_declaring(std::uint32_t width, std::uint32_t height) {
+  auto img = protocol::encode_rgb(test_rgb(), wire::ENC_PNG);
+  auto& b = img.data();
+  put_be32(b, 16, width);
+  put_be32(b, 20, height);
+  put_be32(b, 29, crc32(b.data() + 12, 17));  // CRC over "IHDR" + its 13 data bytes
+  img.width(0);
+  img.height(0);
+  return img;
+}
+// A real JPEG whose first frame header (SOFn) is rewritten to declare width x height.
+wire::Image jpeg_declaring(std::uint16_t width, std::uint16_t height) {
+  auto img = protocol::encode_rgb(test_rgb(), wire::ENC_JPEG);
+  auto& b = img.data();
+  for (std::size_t i = 2; i + 9 < b.size();) {
+    const std::uint8_t m = b[i + 1];
+    const std::size_t len = (static_cast<std::size_t>(b[i + 2]) << 8) | b[i + 3];
+    if (m >= 0xC0 && m <= 0xCF && m != 0xC4 && m != 0xC8 && m != 0xCC) {
+      b[i + 5] = static_cast<std::uint8_t>(height >> 8);
+      b[i + 6] = static_cast<std::uint8_t>(height);
+      b[i + 7] = static_cast<std::uint8_t>(width >> 8);
+      b[i + 8] = static_cast<std::uint8_t>(width);
+      break;
+    }
+    i += 2 + len;
+  }
+  img.width(0);
+  img.height(0);
+  return img;
 }
 }  // namespace
 
@@ -81,6 +138,59 @@ TEST(Wire, MalformedImagesNameTheField) {
   // An 8-bit PNG is not a depth image.
   auto rgb_png = protocol::encode_rgb(test_rgb(), wire::ENC_PNG);
   EXPECT_EQ(field_of([&] { protocol::decode_depth(rgb_png, "f.depth"); }), "f.depth.data");
+}
+
+// Issue 18: the header's declared size is checked before any pixel buffer exists, so a few-kB PNG
+// or JPEG declaring 30000x30000 is refused without decoding; and only PNG and JPEG reach OpenCV,
+// whatever the label says (its TIFF, JPEG 2000, WebP... decoders are not attack surface).
+TEST(Wire, ImageHeadersAreCheckedBeforeDecoding) {
+  // The forged headers are otherwise intact: under the limit they decode as far as the data goes.
+  EXPECT_EQ(protocol::decode_rgb(png_declaring(16, 12), "f.rgb").size(), cv::Size(16, 12));
+  EXPECT_EQ(protocol::decode_rgb(jpeg_declaring(16, 12), "f.rgb").size(), cv::Size(16, 12));
+
+  const auto png_bomb = png_declaring(30000, 30000);
+  EXPECT_LT(png_bomb.data().size(), 4096u);
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(png_bomb, "f.rgb"); }), "f.rgb.data");
+  const auto pm = message_of([&] { protocol::decode_rgb(png_bomb, "f.rgb"); });
+  EXPECT_NE(pm.find("PNG header declares 30000x30000"), std::string::npos) << pm;
+  EXPECT_NE(pm.find("1024x1024"), std::string::npos) << pm;
+  EXPECT_EQ(field_of([&] { protocol::decode_depth(png_bomb, "f.depth"); }), "f.depth.data");
+
+  const auto jpeg_bomb = jpeg_declaring(30000, 30000);
+  const auto jm = message_of([&] { protocol::decode_rgb(jpeg_bomb, "f.rgb"); });
+  EXPECT_NE(jm.find("JPEG header declares 30000x30000"), std::string::npos) << jm;
+  // Within the limit but not the size the message says: refused before decoding too.
+  auto wrong = png_declaring(600, 400);
+  wrong.width(16);
+  wrong.height(12);
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(wrong, "f.rgb"); }), "f.rgb.width");
+  EXPECT_NE(message_of([&] { protocol::decode_rgb(wrong, "f.rgb"); }).find("600x400"), std::string::npos);
+  // A zero dimension in the header.
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(png_declaring(0, 12), "f.rgb"); }), "f.rgb.data");
+
+  // Magic bytes: a TIFF (or a JPEG) labelled PNG, a PNG labelled JPEG, garbage, a truncated header.
+  const cv::Mat bgr = test_rgb();
+  std::vector<std::uint8_t> tiff;
+  ASSERT_TRUE(cv::imencode(".tiff", bgr, tiff));
+  wire::Image as_png;
+  as_png.encoding(wire::ENC_PNG);
+  as_png.data(tiff);
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(as_png, "f.rgb"); }), "f.rgb.data");
+  const auto tm = message_of([&] { protocol::decode_rgb(as_png, "f.rgb"); });
+  EXPECT_NE(tm.find("labelled ENC_PNG"), std::string::npos) << tm;
+  EXPECT_EQ(field_of([&] { protocol::decode_depth(as_png, "f.depth"); }), "f.depth.data");
+  auto png_as_jpeg = protocol::encode_rgb(test_rgb(), wire::ENC_PNG);
+  png_as_jpeg.encoding(wire::ENC_JPEG);
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(png_as_jpeg, "f.rgb"); }), "f.rgb.data");
+  auto jpeg_as_png = protocol::encode_rgb(test_rgb(), wire::ENC_JPEG);
+  jpeg_as_png.encoding(wire::ENC_PNG);
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(jpeg_as_png, "f.rgb"); }), "f.rgb.data");
+  auto short_png = protocol::encode_rgb(test_rgb(), wire::ENC_PNG);
+  short_png.data().resize(20);
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(short_png, "f.rgb"); }), "f.rgb.data");
+  auto sos_first = protocol::encode_rgb(test_rgb(), wire::ENC_JPEG);
+  sos_first.data() = {0xFF, 0xD8, 0xFF, 0xDA, 0x00, 0x08, 1, 2, 3, 4, 5, 6, 0xFF, 0xD9};
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(sos_first, "f.rgb"); }), "f.rgb.data");
 }
 
 TEST(Wire, PoseRoundTripsAndRejectsNonUnitQuaternions) {

@@ -10,8 +10,11 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <fstream>
+#include <iterator>
 #include <limits>
 #include <thread>
 
@@ -524,6 +527,19 @@ TEST(ServerE2E, RequestsDuringModelLoadAreAnsweredAndNeverCrashTheServer) {
   }
   ASSERT_TRUE(server.running()) << "the server died on a request during LOADING";
   wait_ready(c, 60s, &server);
+  // The second wall against decompression bombs: OpenCV only reads OPENCV_IO_MAX_IMAGE_PIXELS when
+  // its library loads, so the server must be running with it in its environment, at the limit its
+  // handshake advertises.
+  {
+    auto h = c.call(make_request(wire::REQ_HANDSHAKE), 10s);
+    const auto pixels = static_cast<std::uint64_t>(h.handshake().limits().max_image_width()) *
+                        h.handshake().limits().max_image_height();
+    std::ifstream env("/proc/" + std::to_string(server.pid()) + "/environ", std::ios::binary);
+    std::string all((std::istreambuf_iterator<char>(env)), std::istreambuf_iterator<char>());
+    std::replace(all.begin(), all.end(), '\0', '\n');
+    EXPECT_NE(("\n" + all).find("\nOPENCV_IO_MAX_IMAGE_PIXELS=" + std::to_string(pixels) + "\n"), std::string::npos)
+        << "the server's environment:\n" << all;
+  }
   auto k = make_request(wire::REQ_CANCEL);
   k.cancel().seq(12345);
   auto kr = c.call(k, 10s);
