@@ -333,7 +333,10 @@ RawRecord parse_record(const std::vector<std::uint8_t>& bytes, const std::string
   const json* names = rec.meta.contains("blobs") ? &rec.meta["blobs"] : nullptr;
   for (std::uint32_t b = 0; b < h.num_blobs; ++b) {
     const std::uint64_t n = get_u64(bytes.data() + 16 + 8 * b);
-    if (pos + n > bytes.size()) throw std::runtime_error(where + ": blob " + std::to_string(b) + " truncated");
+    // n is untrusted: compare against what is left (pos <= size here), never pos + n (it wraps).
+    if (n > bytes.size() - pos)
+      throw std::runtime_error(where + ": blob " + std::to_string(b) + " declares " + std::to_string(n) +
+                               " bytes; the record has " + std::to_string(bytes.size() - pos) + " left (truncated)");
     rec.blobs.emplace_back(bytes.begin() + static_cast<std::ptrdiff_t>(pos),
                            bytes.begin() + static_cast<std::ptrdiff_t>(pos + n));
     pos += n;
@@ -368,13 +371,18 @@ ShardReader::ShardReader(std::string path) : path_(std::move(path)) {
     const std::uint64_t count = get_u64(header.data() + 16), index_offset = get_u64(header.data() + 24);
     if (count != get_u64(footer.data()) || index_offset != get_u64(footer.data() + 8))
       throw std::runtime_error(path_ + ": header and footer disagree");
-    if (index_offset + 16 * count + 24 != size) throw std::runtime_error(path_ + ": index size does not match file size");
+    // count and index_offset are untrusted: 16 * count and the sum may wrap, so check by division.
+    if (index_offset < kShardHeaderBytes || index_offset > size - 24 || count > (size - 24 - index_offset) / 16 ||
+        16 * count != size - 24 - index_offset)
+      throw std::runtime_error(path_ + ": index of " + std::to_string(count) + " records at offset " +
+                               std::to_string(index_offset) + " does not match the file size " + std::to_string(size));
     std::vector<std::uint8_t> idx(16 * count);
     if (count > 0) pread_all(fd_, idx.data(), idx.size(), index_offset, path_);
     index_.resize(count);
     for (std::uint64_t i = 0; i < count; ++i) {
       index_[i] = {get_u64(idx.data() + 16 * i), get_u64(idx.data() + 16 * i + 8)};
-      if (index_[i].first < kShardHeaderBytes || index_[i].first + index_[i].second > index_offset)
+      if (index_[i].first < kShardHeaderBytes || index_[i].first > index_offset ||
+          index_[i].second > index_offset - index_[i].first)
         throw std::runtime_error(path_ + ": index entry " + std::to_string(i) + " out of bounds");
     }
   } catch (...) {
@@ -424,6 +432,9 @@ std::size_t stream_shard(const std::string& path, const std::function<void(const
     throw std::runtime_error(path + ": bad magic (not a shard)");
   // count is 0 in the header of a shard still being written: then read until the records end.
   const std::uint64_t count = get_u64(header.data() + 16);
+  in.seekg(0, std::ios::end);
+  const std::uint64_t file_size = static_cast<std::uint64_t>(in.tellg());
+  in.seekg(static_cast<std::streamoff>(kShardHeaderBytes));
   std::size_t n = 0;
   while (count == 0 || n < count) {
     std::vector<std::uint8_t> bytes(16);
@@ -432,8 +443,26 @@ std::size_t stream_shard(const std::string& path, const std::function<void(const
     const RecordHead h = parse_head(bytes.data(), path);
     bytes.resize(16 + 8ull * h.num_blobs);
     if (!in.read(reinterpret_cast<char*>(bytes.data() + 16), 8ll * h.num_blobs)) break;
-    std::uint64_t rest = h.json_bytes;
-    for (std::uint32_t b = 0; b < h.num_blobs; ++b) rest += get_u64(bytes.data() + 16 + 8 * b);
+    // The sizes are untrusted: their sum may overflow, and it must fit in what the file still
+    // holds before anything is allocated for it.
+    std::uint64_t rest = h.json_bytes, largest = 0;
+    std::uint32_t largest_at = 0;
+    for (std::uint32_t b = 0; b < h.num_blobs; ++b) {
+      const std::uint64_t blob = get_u64(bytes.data() + 16 + 8 * b);
+      if (blob > largest) largest = blob, largest_at = b;
+      if (__builtin_add_overflow(rest, blob, &rest))
+        throw std::runtime_error(path + " record " + std::to_string(n) + ": blob sizes overflow 64 bits at blob " +
+                                 std::to_string(b) + " (" + std::to_string(blob) + " bytes)");
+    }
+    const std::uint64_t here = static_cast<std::uint64_t>(in.tellg());
+    if (rest > file_size - here) {
+      // A shard still being written (count 0) may end inside its last record; a finished one may not.
+      if (count == 0) break;
+      throw std::runtime_error(path + " record " + std::to_string(n) + ": declares " + std::to_string(rest) +
+                               " bytes of JSON and blobs (the largest, blob " + std::to_string(largest_at) + ", " +
+                               std::to_string(largest) + "); the file has " + std::to_string(file_size - here) +
+                               " left");
+    }
     const std::size_t before = bytes.size();
     bytes.resize(before + rest);
     if (!in.read(reinterpret_cast<char*>(bytes.data() + before), static_cast<std::streamsize>(rest))) break;

@@ -7,6 +7,8 @@
 
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <iterator>
 #include <random>
 #include <set>
 
@@ -180,6 +182,101 @@ TEST(DataShard, CorruptionAndTruncationAreReported) {
   // Truncated: the footer is gone.
   fs::resize_file(path, fs::file_size(path) - 5);
   EXPECT_THROW(data::ShardReader{path}, std::runtime_error);
+  fs::remove_all(dir);
+}
+
+namespace {
+std::vector<std::uint8_t> slurp_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::vector<std::uint8_t>((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+void spit_bytes(const std::string& path, const std::vector<std::uint8_t>& b) {
+  std::ofstream(path, std::ios::binary | std::ios::trunc).write(reinterpret_cast<const char*>(b.data()),
+                                                                  static_cast<std::streamsize>(b.size()));
+}
+std::uint32_t le32(const std::uint8_t* p) { return p[0] | (p[1] << 8) | (p[2] << 16) | (std::uint32_t{p[3]} << 24); }
+void put_le64(std::uint8_t* p, std::uint64_t v) {
+  for (int k = 0; k < 8; ++k) p[k] = static_cast<std::uint8_t>(v >> (8 * k));
+}
+// The record crc (zlib's crc32), so a forged size reaches the size checks instead of the crc check.
+std::uint32_t crc32_of(const std::uint8_t* p, std::size_t n) {
+  std::uint32_t c = 0xFFFFFFFFu;
+  for (std::size_t i = 0; i < n; ++i) {
+    c ^= p[i];
+    for (int k = 0; k < 8; ++k) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+  }
+  return c ^ 0xFFFFFFFFu;
+}
+}  // namespace
+
+// Issue 18: sizes read from a shard are untrusted. A count whose 16*count wraps, a blob size whose
+// pos + n wraps, and a blob size of a terabyte are errors naming the value, never a wrapped
+// bounds check, an out-of-range copy or a terabyte allocation.
+TEST(DataShard, HostileSizesAreErrorsNotOverflows) {
+  const fs::path dir = temp_dir("hostile");
+  const std::string path = (dir / "h.imshard").string();
+  {
+    data::ShardWriter w(path);
+    for (int i = 0; i < 2; ++i) w.append(make_example(i));
+    w.finish();
+  }
+  const auto good = slurp_bytes(path);
+  auto expect_runtime_error = [&](const std::function<void()>& f, const std::string& needle) {
+    try {
+      f();
+      ADD_FAILURE() << "no error (wanted one naming '" << needle << "')";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << "not a runtime_error naming '" << needle << "': " << e.what();
+    }
+  };
+
+  // count + 2^60 in header and footer: 16 * count wraps to the true index size.
+  {
+    auto b = good;
+    const std::uint64_t count = 2 + (std::uint64_t{1} << 60);
+    put_le64(b.data() + 16, count);
+    put_le64(b.data() + b.size() - 24, count);
+    spit_bytes(path, b);
+    expect_runtime_error([&] { data::ShardReader r(path); }, std::to_string(count));
+  }
+  // Record 0's first blob size set so that pos + n wraps to 1 (crc recomputed).
+  const std::size_t rec = data::kShardHeaderBytes;
+  const std::uint32_t json_bytes = le32(good.data() + rec + 4), num_blobs = le32(good.data() + rec + 8);
+  ASSERT_GT(num_blobs, 0u);
+  const std::uint64_t pos = 16 + 8ull * num_blobs + json_bytes;
+  std::uint64_t record_bytes = 0;
+  {
+    data::ShardReader r0((spit_bytes(path, good), path));
+    record_bytes = r0.record_bytes(0);
+  }
+  auto with_blob0 = [&](std::uint64_t n) {
+    auto b = good;
+    put_le64(b.data() + rec + 16, n);
+    const std::uint32_t crc = crc32_of(b.data() + rec + 16, static_cast<std::size_t>(record_bytes - 16));
+    for (int k = 0; k < 4; ++k) b[rec + 12 + static_cast<std::size_t>(k)] = static_cast<std::uint8_t>(crc >> (8 * k));
+    spit_bytes(path, b);
+  };
+  const std::uint64_t wrap = ~std::uint64_t{0} - pos + 2;  // pos + wrap == 1 (mod 2^64)
+  with_blob0(wrap);
+  {
+    data::ShardReader r(path);
+    expect_runtime_error([&] { r.read_raw(0); }, std::to_string(wrap));
+  }
+  // A terabyte blob: stream_shard must not allocate what the file cannot hold.
+  const std::uint64_t tera = std::uint64_t{1} << 40;
+  with_blob0(tera);
+  expect_runtime_error([&] { data::stream_shard(path, [](const data::RawRecord&) {}); }, std::to_string(tera));
+  // Sizes whose sum wraps (2^63 + 2^63): an overflow, named, not a small read.
+  {
+    auto b = good;
+    ASSERT_GE(num_blobs, 2u);
+    put_le64(b.data() + rec + 16, std::uint64_t{1} << 63);
+    put_le64(b.data() + rec + 24, std::uint64_t{1} << 63);
+    spit_bytes(path, b);
+    expect_runtime_error([&] { data::stream_shard(path, [](const data::RawRecord&) {}); }, "overflow");
+  }
   fs::remove_all(dir);
 }
 
