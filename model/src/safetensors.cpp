@@ -157,7 +157,21 @@ SafetensorsFile SafetensorsFile::open(const std::string& path) {
     if (e < b || e > data_size)
       throw tfail("data_offsets [" + std::to_string(b) + ", " + std::to_string(e) + "] outside the " +
                   std::to_string(data_size) + "-byte data section");
-    const size_t want = static_cast<size_t>(numel(info.shape)) * elem_size(info.dtype);
+    int64_t count = 0;
+    try {
+      count = numel(info.shape);
+    } catch (const std::exception& ex) {
+      throw tfail(ex.what());
+    }
+    size_t want = 0;
+    if (__builtin_mul_overflow(static_cast<size_t>(count), elem_size(info.dtype), &want))
+      throw tfail("shape " + shape_str(info.shape) + " of " + dtype_name(info.dtype) + ": byte count overflows 64 bits");
+    // Every tensor starts at a multiple of its element size in the file (the data section starts
+    // 8-aligned in files that pad their header, as every writer does), so mapped reads are aligned.
+    if ((data_start + b) % elem_size(info.dtype) != 0)
+      throw tfail("data_offsets start " + std::to_string(b) + " (file byte " + std::to_string(data_start + b) +
+                  ") is not aligned to its " + std::to_string(elem_size(info.dtype)) + "-byte " +
+                  dtype_name(info.dtype) + " elements");
     if (e - b != want)
       throw tfail("holds " + std::to_string(e - b) + " bytes but shape " + shape_str(info.shape) + " of " +
                   dtype_name(info.dtype) + " needs " + std::to_string(want));

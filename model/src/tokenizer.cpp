@@ -92,6 +92,20 @@ Tokenizer::Tokenizer(std::unordered_map<std::string, int32_t> vocab,
   int64_t size = 0;
   for (const auto& [tok, id] : vocab_) size = std::max<int64_t>(size, int64_t{id} + 1);
   for (const auto& a : added_) size = std::max<int64_t>(size, int64_t{a.id} + 1);
+  // The ids are untrusted: dense ids 0..size-1 need at least `size` distinct tokens, so a larger
+  // id than that is an error here, before anything is sized by it (one id of 2^31-1 would
+  // otherwise allocate ~80 GB of tables).
+  const int64_t tokens = static_cast<int64_t>(vocab_.size() + added_.size());
+  if (size > tokens) {
+    int64_t largest = -1;
+    std::string where;
+    for (const auto& [tok, id] : vocab_)
+      if (id > largest) largest = id, where = "token '" + tok + "'";
+    for (size_t k = 0; k < added_.size(); ++k)
+      if (added_[k].id > largest) largest = added_[k].id, where = "added_tokens[" + std::to_string(k) + "]";
+    throw TokenizerError("model.vocab: ids must be dense, 0.." + std::to_string(tokens - 1) + " for " +
+                         std::to_string(tokens) + " tokens, but " + where + " has id " + std::to_string(largest));
+  }
   id_to_token_.assign(static_cast<size_t>(size), std::string());
   std::vector<int8_t> used(static_cast<size_t>(size), 0);  // 1 vocab, 2 added, 3 both
   id_bytes_.assign(static_cast<size_t>(size), std::string());

@@ -73,6 +73,49 @@ TEST(Safetensors, CorruptFilesGiveNamedErrors) {
   std::filesystem::remove(path);
 }
 
+// Issue 18: a header is untrusted. Misaligned offsets (documented as rejected) and shapes whose
+// element count overflows are named errors.
+TEST(Safetensors, MisalignedOffsetsAndOverflowingShapesAreRejected) {
+  const auto path = tmp_path("hostile.safetensors");
+  auto write_with = [&](const std::string& header_json, std::size_t data_bytes) {
+    std::string h = header_json;
+    while (h.size() % 8) h += ' ';
+    std::string len(8, '\0');
+    len[0] = static_cast<char>(h.size() & 0xff);
+    len[1] = static_cast<char>(h.size() >> 8);
+    std::ofstream(path, std::ios::binary) << len + h + std::string(data_bytes, '\0');
+  };
+  auto error_of = [&]() -> std::string {
+    try {
+      SafetensorsFile::open(path);
+    } catch (const SafetensorsError& e) {
+      return e.what();
+    }
+    return "<no error>";
+  };
+  // An F32 tensor at byte 2 of the data section.
+  write_with(R"({"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},"x":{"dtype":"F32","shape":[1],"data_offsets":[6,10]}})", 12);
+  auto e = error_of();
+  EXPECT_NE(e.find("'x'"), std::string::npos) << e;
+  EXPECT_NE(e.find("not aligned"), std::string::npos) << e;
+  // The same at an aligned offset opens.
+  write_with(R"({"x":{"dtype":"F32","shape":[1],"data_offsets":[4,8]}})", 8);
+  EXPECT_NO_THROW(SafetensorsFile::open(path));
+  // 2^62 x 4 elements: numel wraps to 0 (and the byte count with it).
+  write_with(R"({"y":{"dtype":"F32","shape":[4611686018427387904,4],"data_offsets":[0,0]}})", 0);
+  e = error_of();
+  EXPECT_NE(e.find("'y'"), std::string::npos) << e;
+  EXPECT_NE(e.find("overflow"), std::string::npos) << e;
+  std::filesystem::remove(path);
+}
+
+TEST(TensorShape, NumelRejectsOverflowAndNegativeDimensions) {
+  EXPECT_EQ(numel({2, 3, 4}), 24);
+  EXPECT_EQ(numel({}), 1);
+  EXPECT_THROW(numel({int64_t{1} << 32, int64_t{1} << 32}), std::overflow_error);
+  EXPECT_THROW(numel({3, -1}), std::invalid_argument);
+}
+
 TEST(Safetensors, Bf16AndF16WidenExactly) {
   const auto path = tmp_path("half.safetensors");
   // BF16 0x3FC0 = 1.5, F16 0x3E00 = 1.5, F16 0xC000 = -2, F16 0x0001 = 2^-24 (subnormal).

@@ -258,6 +258,31 @@ TEST(Tokenizer, RejectsInvalidUtf8AndBadIds) {
   }
 }
 
+// Issue 18: ids come from an untrusted tokenizer.json. A single id of 2^31-1 must be a named
+// density error before anything is sized by it (it used to size four vectors by it: ~80 GB).
+TEST(Tokenizer, HugeSparseIdIsANamedErrorNotAnAllocation) {
+  std::unordered_map<std::string, int32_t> vocab;
+  for (int b = 0; b < 256; ++b) {
+    vocab[im::bytes_to_unicode_string(std::string(1, static_cast<char>(b)))] = b;
+  }
+  vocab["Ġthe"] = 2147483647;
+  try {
+    im::Tokenizer tok(vocab, {}, {}, false);
+    FAIL() << "expected an error";
+  } catch (const im::TokenizerError& e) {
+    EXPECT_NE(std::string(e.what()).find("2147483647"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("257"), std::string::npos) << e.what();
+  }
+  std::vector<im::AddedToken> added{{2000000000, "<|huge|>", true}};
+  vocab.erase("Ġthe");
+  try {
+    im::Tokenizer tok(vocab, {}, added, false);
+    FAIL() << "expected an error";
+  } catch (const im::TokenizerError& e) {
+    EXPECT_NE(std::string(e.what()).find("2000000000"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Tokenizer, NfcNormalizerComposesBeforeSplitting) {
   json j = json::parse(slurp(kData + "tiny_tokenizer.json"));
   j["normalizer"] = {{"type", "NFC"}};

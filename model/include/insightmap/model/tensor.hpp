@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -19,12 +20,19 @@ using ConstVecMap = Eigen::Map<const Vec>;
 
 using Shape = std::vector<int64_t>;
 
+std::string shape_str(const Shape& s);  // "[3, 28, 28]"
+
+// Element count. Shapes can come from files (safetensors headers, configs): throws
+// std::invalid_argument on a negative dimension and std::overflow_error when the product does not
+// fit in int64 (it used to wrap silently, e.g. [2^32, 2^32] -> 0).
 inline int64_t numel(const Shape& s) {
   int64_t n = 1;
-  for (auto d : s) n *= d;
+  for (auto d : s) {
+    if (d < 0) throw std::invalid_argument("shape " + shape_str(s) + " has a negative dimension " + std::to_string(d));
+    if (__builtin_mul_overflow(n, d, &n))
+      throw std::overflow_error("shape " + shape_str(s) + ": element count overflows int64");
+  }
   return n;
 }
-
-std::string shape_str(const Shape& s);  // "[3, 28, 28]"
 
 }  // namespace insightmap::model
