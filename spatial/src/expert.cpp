@@ -21,6 +21,21 @@ bool segment_free(const NavGrid& g, const Eigen::Vector2f& a, const Eigen::Vecto
   }
   return true;
 }
+
+// The 8-neighbour of c (index into kDx/kDy) with the lowest field value below `here`, without
+// cutting corners; -1 if none is lower.
+int downhill_neighbour(const NavGrid& g, const std::vector<float>& field, const Eigen::Vector2i& c, float here) {
+  int best = -1;
+  float bd = here;
+  for (int k = 0; k < 8; ++k) {
+    const int x = c.x() + kDx[k], y = c.y() + kDy[k];
+    if (!g.navigable(x, y)) continue;
+    if (k >= 4 && (!g.navigable(x, c.y()) || !g.navigable(c.x(), y))) continue;
+    const float v = field[g.index(x, y)];
+    if (v < bd) { bd = v; best = k; }
+  }
+  return best;
+}
 }  // namespace
 
 const char* action_name(Action a) {
@@ -106,15 +121,7 @@ Eigen::Vector2f ShortestPathExpert::desired_direction(const Eigen::Vector2f& p) 
   while (walked < config_.lookahead) {
     const float here = field_[g.index(c.x(), c.y())];
     if (here <= 0.0f) { target = goal_; break; }
-    int best = -1;
-    float bd = here;
-    for (int k = 0; k < 8; ++k) {
-      const int x = c.x() + kDx[k], y = c.y() + kDy[k];
-      if (!g.navigable(x, y)) continue;
-      if (k >= 4 && (!g.navigable(x, c.y()) || !g.navigable(c.x(), y))) continue;
-      const float v = field_[g.index(x, y)];
-      if (v < bd) { bd = v; best = k; }
-    }
+    const int best = downhill_neighbour(g, field_, c, here);
     if (best < 0) break;
     c += Eigen::Vector2i(kDx[best], kDy[best]);
     walked += (best < 4 ? 1.0f : 1.41421356f) * g.cell_size();
@@ -141,15 +148,7 @@ std::optional<ShortestPathExpert::Sighted> ShortestPathExpert::farthest_in_sight
   while (walked < config_.lookahead) {
     const float here = steer_[g.index(c.x(), c.y())];
     if (here <= 0.0f) break;
-    int best = -1;
-    float bd = here;
-    for (int k = 0; k < 8; ++k) {
-      const int x = c.x() + kDx[k], y = c.y() + kDy[k];
-      if (!g.navigable(x, y)) continue;
-      if (k >= 4 && (!g.navigable(x, c.y()) || !g.navigable(c.x(), y))) continue;
-      const float v = steer_[g.index(x, y)];
-      if (v < bd) { bd = v; best = k; }
-    }
+    const int best = downhill_neighbour(g, steer_, c, here);
     if (best < 0) break;
     c += Eigen::Vector2i(kDx[best], kDy[best]);
     walked += (best < 4 ? 1.0f : 1.41421356f) * g.cell_size();
