@@ -203,6 +203,10 @@ void TrainConfig::validate() const {
   if (eval_examples < 0) fail("eval_examples", std::to_string(eval_examples), "must be >= 0");
   if (log_every < 1) fail("log_every", std::to_string(log_every), "must be >= 1");
   if (threads < 1) fail("threads", std::to_string(threads), "must be >= 1");
+  if (grow.llm_layers < 0) fail("grow.llm_layers", std::to_string(grow.llm_layers), "must be >= 0");
+  if (grow.vit_layers < 0) fail("grow.vit_layers", std::to_string(grow.vit_layers), "must be >= 0");
+  if ((grow.llm_layers > 0 || grow.vit_layers > 0) && init.empty())
+    fail("grow", "{...}", "growth needs an init checkpoint to grow from");
 }
 
 TrainConfig TrainConfig::from_json(const json& j, const std::string& base_dir) {
@@ -283,6 +287,12 @@ TrainConfig TrainConfig::from_json(const json& j, const std::string& base_dir) {
     n.get("steps", c.nav.steps);
     n.finish();
   }
+  if (s.has("grow")) {
+    Section g(s.at("grow"), "grow");
+    g.get("llm_layers", c.grow.llm_layers);
+    g.get("vit_layers", c.grow.vit_layers);
+    g.finish();
+  }
   if (s.has("joint")) {
     Section n(s.at("joint"), "joint");
     n.get("steps", c.joint.steps);
@@ -353,6 +363,7 @@ json TrainConfig::to_json() const {
       {"model_config", model_config},
       {"init", init},
       {"vae_init", vae_init},
+      {"grow", {{"llm_layers", grow.llm_layers}, {"vit_layers", grow.vit_layers}}},
       {"output", output},
       {"seed", seed},
       {"tokenizer_vocab", tokenizer_vocab},

@@ -5,6 +5,7 @@
 
 #include "insightmap/data/corpus.hpp"
 #include "insightmap/model/adamw.hpp"
+#include "insightmap/model/grow.hpp"
 #include "insightmap/tasks/packed_adapter.hpp"
 
 #include <omp.h>
@@ -167,6 +168,13 @@ void Trainer::prepare_model() {
   if (!src.empty()) {
     tok_ = std::make_unique<model::Tokenizer>(model::Tokenizer::load(src + "/tokenizer.json"));
     model_ = std::make_unique<model::Bagel>(model::Bagel::load(src));
+    if (!resumed_ && (cfg_.grow.llm_layers > 0 || cfg_.grow.vit_layers > 0)) {
+      const int llm = cfg_.grow.llm_layers > 0 ? cfg_.grow.llm_layers : model_->cfg.llm.num_hidden_layers;
+      const int vit = cfg_.grow.vit_layers > 0 ? cfg_.grow.vit_layers : model_->cfg.vit.num_hidden_layers;
+      log_ << "growing " << src << ": decoder " << model_->cfg.llm.num_hidden_layers << " -> " << llm
+           << " layers, ViT " << model_->cfg.vit.num_hidden_layers << " -> " << vit << " layers\n";
+      model_ = std::make_unique<model::Bagel>(model::grow_depth(*model_, llm, vit));
+    }
     bagel_cfg_ = model_->cfg;
     vae_ = std::make_unique<model::Vae>(bagel_cfg_.vae, cfg_.vae.groups);
     vae_->load(src + "/ae.safetensors");

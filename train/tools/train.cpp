@@ -15,7 +15,7 @@ int main(int argc, char** argv) {
   long steps = -1;
   bool no_progress = false, print_config = false;
   app.add_option("--config", config_path, "training config (configs/train/*.json)")->required();
-  app.add_option("--resume", resume, "continue from this checkpoint directory ('latest': OUTPUT/checkpoints/latest)");
+  app.add_option("--resume", resume, "continue from this checkpoint directory ('latest': OUTPUT/checkpoints/latest, or a fresh start when there is none)");
   app.add_option("--steps", steps, "bounded mode: stop after N optimiser steps (a checkpoint is written)")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--output", output, "override the config's output directory");
@@ -31,8 +31,10 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (resume == "latest") {
+      // One command starts a run or continues it: with nothing to continue, the run starts fresh.
       resume = latest_checkpoint(cfg.output);
-      if (resume.empty()) throw std::runtime_error("--resume latest: no checkpoint under '" + cfg.output + "/checkpoints'");
+      if (resume.empty() && d.is_root())
+        std::cerr << "--resume latest: no checkpoint under '" << cfg.output << "/checkpoints'; starting fresh\n";
     }
     RunOptions opt;
     opt.resume = resume;

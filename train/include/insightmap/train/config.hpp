@@ -136,6 +136,12 @@ struct TrainConfig {
   std::string model_config;     // configs/model/*.json (vocab and special ids filled from the tokenizer)
   std::string init;             // optional checkpoint dir whose weights start the run
   std::string vae_init;         // optional ae.safetensors (skips nothing; stage vae trains from it)
+  // Function-preserving depth growth of `init`'s model before training (model/grow.hpp); 0 keeps
+  // the depth. Applied once, when the run starts from `init` (a resumed run has the grown model).
+  struct Grow {
+    int llm_layers = 0;
+    int vit_layers = 0;
+  } grow;
   std::string output = "out/train";
   std::uint64_t seed = 1;
   int tokenizer_vocab = 1024;   // BPE trained on the corpus text when the run starts from scratch
