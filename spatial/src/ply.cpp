@@ -96,6 +96,27 @@ std::uint8_t to_u8(double v, Type t) {
   return static_cast<std::uint8_t>(std::clamp(std::lround(v), 0L, 255L));
 }
 
+// A list length or index read as a double (any PLY type may carry it): checked to be a whole
+// number in [0, limit] before any cast, so hostile values are errors, not undefined behaviour.
+long checked_whole(double v, double limit, const std::string& path, const std::string& what) {
+  if (!(v >= 0.0 && v <= limit) || v != std::floor(v)) {
+    std::ostringstream os;
+    os << "PLY '" << path << "': " << what << " " << v << " is not a whole number in 0.." << static_cast<long>(limit);
+    throw std::runtime_error(os.str());
+  }
+  return static_cast<long>(v);
+}
+
+// The fewest bytes one element of `e` can occupy: its binary sizes, or for ASCII one digit and
+// one separator per value (the file's last value may lack it). A header whose counts need more than the file holds is rejected
+// before anything is sized by those counts.
+std::size_t min_element_bytes(const Element& e, Encoding enc) {
+  std::size_t b = 0;
+  for (const Property& p : e.props)
+    b += enc == Encoding::ascii ? 2 : static_cast<std::size_t>(type_size(p.is_list ? p.count_type : p.type));
+  return std::max<std::size_t>(b, 1);
+}
+
 }  // namespace
 
 void read_ply(const std::string& path, Scene& scene) {
@@ -151,6 +172,20 @@ void read_ply(const std::string& path, Scene& scene) {
   if (!have_format) throw std::runtime_error("PLY '" + path + "': header has no format line");
   if (line != "end_header") throw std::runtime_error("PLY '" + path + "': header has no end_header");
 
+  {
+    const std::streampos here = in.tellg();
+    in.seekg(0, std::ios::end);
+    const auto left = static_cast<std::size_t>(std::max<std::streamoff>(in.tellg() - here, 0));
+    in.seekg(here);
+    for (const Element& e : elements) {
+      const std::size_t each = min_element_bytes(e, enc);
+      if (e.count > (left + 1) / each) {  // + 1: the file's last ASCII value needs no separator
+        throw std::runtime_error("PLY '" + path + "': truncated: element '" + e.name + "' declares " +
+                                 std::to_string(e.count) + " entries of at least " + std::to_string(each) +
+                                 " bytes, but only " + std::to_string(left) + " bytes follow the header");
+      }
+    }
+  }
   scene.vertices.clear();
   scene.colours.clear();
   scene.triangles.clear();
@@ -179,7 +214,7 @@ void read_ply(const std::string& path, Scene& scene) {
         for (std::size_t k = 0; k < e.props.size(); ++k) {
           const Property& p = e.props[k];
           if (p.is_list) {
-            const auto n = static_cast<long>(rd.read(p.count_type));
+            const long n = checked_whole(rd.read(p.count_type), 1 << 16, path, "vertex list size");
             for (long m = 0; m < n; ++m) rd.read(p.type);
             vals[k] = 0;
           } else {
@@ -212,24 +247,32 @@ void read_ply(const std::string& path, Scene& scene) {
         for (std::size_t k = 0; k < e.props.size(); ++k) {
           const Property& p = e.props[k];
           if (p.is_list) {
-            const long n = static_cast<long>(rd.read(p.count_type));
-            if (n < 0 || n > 1 << 16) throw std::runtime_error("PLY '" + path + "': face " + std::to_string(i) + " has bad list size");
+            const std::string face = "face " + std::to_string(i);
+            const long n = checked_whole(rd.read(p.count_type), 1 << 16, path, face + " list size");
             for (long m = 0; m < n; ++m) {
               const double v = rd.read(p.type);
-              if (static_cast<int>(k) == il) poly.push_back(static_cast<int>(v));
+              if (static_cast<int>(k) == il) {
+                if (!(v >= 0.0 && v < static_cast<double>(nv))) {
+                  std::ostringstream os;
+                  os << "PLY '" << path << "': " << face << " references vertex " << v << " of " << nv;
+                  throw std::runtime_error(os.str());
+                }
+                poly.push_back(static_cast<int>(v));
+              }
             }
           } else {
             const double v = rd.read(p.type);
-            if (static_cast<int>(k) == iinst) inst = static_cast<std::int32_t>(v);
+            if (static_cast<int>(k) == iinst) {
+              if (!(std::fabs(v) <= 2147483647.0)) {
+                std::ostringstream os;
+                os << "PLY '" << path << "': face " << i << " has instance id " << v << " outside int32";
+                throw std::runtime_error(os.str());
+              }
+              inst = static_cast<std::int32_t>(v);
+            }
           }
         }
         if (poly.size() < 3) continue;  // degenerate faces carry no surface
-        for (int v : poly) {
-          if (v < 0 || v >= nv) {
-            throw std::runtime_error("PLY '" + path + "': face " + std::to_string(i) + " references vertex " +
-                                     std::to_string(v) + " of " + std::to_string(nv));
-          }
-        }
         for (std::size_t m = 1; m + 1 < poly.size(); ++m) {
           scene.triangles.emplace_back(poly[0], poly[m], poly[m + 1]);
           scene.face_instance.push_back(inst);
@@ -240,7 +283,7 @@ void read_ply(const std::string& path, Scene& scene) {
       for (std::size_t i = 0; i < e.count; ++i) {
         for (const Property& p : e.props) {
           if (p.is_list) {
-            const long n = static_cast<long>(rd.read(p.count_type));
+            const long n = checked_whole(rd.read(p.count_type), 1 << 16, path, "'" + e.name + "' list size");
             for (long m = 0; m < n; ++m) rd.read(p.type);
           } else {
             rd.read(p.type);

@@ -7,6 +7,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 #include <unistd.h>
 
@@ -171,6 +172,67 @@ TEST(SceneJson, TablesRoundTrip) {
   for (std::size_t i = 0; i < s.rooms.size(); ++i) {
     EXPECT_EQ(r.rooms[i].type, s.rooms[i].type);
     EXPECT_NEAR((r.rooms[i].box_max - s.rooms[i].box_max).norm(), 0.0f, 1e-6f);
+  }
+  fs::remove_all(d);
+}
+
+// Issue 18: a hostile header or hostile values are named errors, never a huge allocation or a
+// double cast out of range.
+TEST(Ply, HostileCountsAndValuesAreNamedErrors) {
+  const fs::path d = tmp_dir();
+  const auto expect_error = [&](const std::string& name, const std::string& body, const std::string& want) {
+    const std::string p = (d / name).string();
+    {
+      std::ofstream out(p, std::ios::binary);
+      out << body;
+    }
+    sp::Scene s;
+    try {
+      sp::read_ply(p, s);
+      ADD_FAILURE() << name << ": no throw";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(want), std::string::npos) << name << ": " << e.what();
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << name << ": " << e.what();
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << name << ": " << typeid(e).name() << " " << e.what();
+    }
+  };
+  const std::string xyz = "property float x\nproperty float y\nproperty float z\n";
+  // 2^40 vertices declared, 12 bytes present: rejected before anything is sized by the count.
+  expect_error("huge.ply", "ply\nformat binary_little_endian 1.0\nelement vertex 1099511627776\n" + xyz +
+                               "end_header\n" + std::string(12, '\0'),
+               "declares 1099511627776 entries");
+  expect_error("negative.ply", "ply\nformat ascii 1.0\nelement vertex -1\n" + xyz + "end_header\n0 0 0\n",
+               "truncated");
+  const std::string tri = "ply\nformat ascii 1.0\nelement vertex 3\n" + xyz + "element face 1\n";
+  const std::string verts = "0 0 0\n1 0 0\n0 1 0\n";
+  expect_error("index.ply", tri + "property list uchar int vertex_indices\nend_header\n" + verts + "3 0 1 1e300\n",
+               "references vertex 1e+300 of 3");
+  {
+    // Binary: a float list size that is NaN.
+    std::string body = "ply\nformat binary_little_endian 1.0\nelement vertex 3\n" + xyz +
+                       "element face 1\nproperty list float int vertex_indices\nend_header\n";
+    const float v[9] = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+    const float n = std::numeric_limits<float>::quiet_NaN();
+    const std::int32_t idx[3] = {0, 1, 2};
+    body.append(reinterpret_cast<const char*>(v), sizeof v);
+    body.append(reinterpret_cast<const char*>(&n), sizeof n);
+    body.append(reinterpret_cast<const char*>(idx), sizeof idx);
+    expect_error("nan.ply", body, "face 0 list size nan");
+  }
+  expect_error("fraction.ply", tri + "property list float int vertex_indices\nend_header\n" + verts + "2.5 0 1 2\n",
+               "face 0 list size 2.5");
+  expect_error("instance.ply",
+               tri + "property list uchar int vertex_indices\nproperty double objectId\nend_header\n" + verts +
+                   "3 0 1 2 1e12\n",
+               "instance id 1e+12 outside int32");
+  // The last value of an ASCII file needs no separator.
+  {
+    const std::string p = (d / "tight.ply").string();
+    std::ofstream(p, std::ios::binary) << "ply\nformat ascii 1.0\nelement vertex 1\n" + xyz + "end_header\n0 0 0";
+    sp::Scene s;
+    sp::read_ply(p, s);
+    EXPECT_EQ(s.vertices.size(), 1u);
   }
   fs::remove_all(d);
 }
