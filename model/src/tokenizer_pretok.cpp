@@ -142,6 +142,18 @@ char32_t next_code_point(std::string_view s, size_t& i) {
 
 }  // namespace detail
 
+std::optional<std::size_t> invalid_utf8_offset(std::string_view text) {
+  for (std::size_t i = 0; i < text.size();) {
+    const std::size_t at = i;
+    try {
+      detail::next_code_point(text, i);
+    } catch (const TokenizerError&) {
+      return at;
+    }
+  }
+  return std::nullopt;
+}
+
 std::vector<std::string_view> qwen2_pretokenize(std::string_view text) {
   // Decode once: code points' classes and byte offsets (off[n] == text.size()).
   std::vector<char32_t> cp;

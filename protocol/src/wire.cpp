@@ -49,14 +49,15 @@ void load_qos_set(const QosSet& qos) {
 namespace {
 
 void check_size(const wire::Image& image, const std::string& field, const ImageLimits& limits) {
+  const std::string size = std::to_string(image.width()) + "x" + std::to_string(image.height());
   if (image.width() == 0 || image.height() == 0)
-    throw FieldError(field + ".width", "raw images need width and height (got " + std::to_string(image.width()) +
-                                           "x" + std::to_string(image.height()) + ")");
-  if (image.width() > static_cast<uint32_t>(limits.max_width) ||
-      image.height() > static_cast<uint32_t>(limits.max_height))
-    throw FieldError(field + ".width", std::to_string(image.width()) + "x" + std::to_string(image.height()) +
-                                           " exceeds the limit " + std::to_string(limits.max_width) + "x" +
-                                           std::to_string(limits.max_height));
+    throw FieldError(field + (image.width() == 0 ? ".width" : ".height"),
+                     "raw images need width and height (got " + size + ")");
+  const bool wide = image.width() > static_cast<uint32_t>(limits.max_width);
+  if (wide || image.height() > static_cast<uint32_t>(limits.max_height))
+    throw FieldError(field + (wide ? ".width" : ".height"), size + " exceeds the limit " +
+                                                               std::to_string(limits.max_width) + "x" +
+                                                               std::to_string(limits.max_height));
 }
 
 void check_raw_bytes(const wire::Image& image, const std::string& field, size_t bytes_per_pixel) {
@@ -151,9 +152,9 @@ cv::Mat decode_compressed(const wire::Image& image, const std::string& field, in
     throw FieldError(field + ".data", std::string(format) + " header declares " + std::to_string(declared.width) + "x" +
                                           std::to_string(declared.height) + "; valid: 1x1 to " +
                                           std::to_string(limits.max_width) + "x" + std::to_string(limits.max_height));
-  if ((image.width() && image.width() != static_cast<uint32_t>(declared.width)) ||
-      (image.height() && image.height() != static_cast<uint32_t>(declared.height)))
-    throw FieldError(field + ".width", "says " + std::to_string(image.width()) + "x" + std::to_string(image.height()) +
+  const bool width_differs = image.width() && image.width() != static_cast<uint32_t>(declared.width);
+  if (width_differs || (image.height() && image.height() != static_cast<uint32_t>(declared.height)))
+    throw FieldError(field + (width_differs ? ".width" : ".height"), "says " + std::to_string(image.width()) + "x" + std::to_string(image.height()) +
                                            " but the " + format + " header declares " + std::to_string(declared.width) +
                                            "x" + std::to_string(declared.height));
   const cv::Mat buf(1, static_cast<int>(b.size()), CV_8UC1, const_cast<uint8_t*>(b.data()));

@@ -1,5 +1,6 @@
 #include "insightmap/server/server.hpp"
 
+#include "insightmap/model/tokenizer.hpp"
 #include "insightmap/protocol/wire.hpp"
 #include "insightmap/server/log.hpp"
 
@@ -17,6 +18,8 @@ void check_text(const std::string& text, const std::string& field, bool required
   if (required && text.empty()) throw protocol::FieldError(field, "must not be empty");
   if (text.size() > max_len)
     throw protocol::FieldError(field, "is " + std::to_string(text.size()) + " bytes; the limit is " + std::to_string(max_len));
+  if (const auto bad = model::invalid_utf8_offset(text))
+    throw protocol::FieldError(field, "is not valid UTF-8 (byte offset " + std::to_string(*bad) + ")");
   if (text.find("<|") != std::string::npos)
     throw protocol::FieldError(field, "contains a special-token spelling \"<|\"");
 }
@@ -48,7 +51,7 @@ FrameInput frame_from_wire(const wire::RgbdFrame& f, const std::string& field, c
   in.rgb = protocol::decode_rgb(f.rgb(), field + ".rgb", limits);
   in.depth_m = protocol::decode_depth(f.depth(), field + ".depth", limits);
   if (in.depth_m.size() != in.rgb.size())
-    throw protocol::FieldError(field + ".depth.width", "depth is " + std::to_string(in.depth_m.cols) + "x" +
+    throw protocol::FieldError(field + (in.depth_m.cols != in.rgb.cols ? ".depth.width" : ".depth.height"), "depth is " + std::to_string(in.depth_m.cols) + "x" +
                                                            std::to_string(in.depth_m.rows) + " but rgb is " +
                                                            std::to_string(in.rgb.cols) + "x" + std::to_string(in.rgb.rows));
   in.T_world_cam = protocol::pose_from_wire(f.T_world_cam(), field + ".T_world_cam");
@@ -469,7 +472,11 @@ void Server::on_upload(const wire::Request& req, Clock::time_point t0) {
         in.rgb = protocol::decode_rgb(v.rgb(), f + ".rgb", limits);
         in.depth_m = protocol::decode_depth(v.depth(), f + ".depth", limits);
         if (in.rgb.cols != in.camera.width || in.rgb.rows != in.camera.height || in.depth_m.size() != in.rgb.size())
-          throw protocol::FieldError(f + ".rgb.width", "rgb " + std::to_string(in.rgb.cols) + "x" +
+          throw protocol::FieldError(f + (in.rgb.cols != in.camera.width     ? ".rgb.width"
+                                          : in.rgb.rows != in.camera.height ? ".rgb.height"
+                                          : in.depth_m.cols != in.rgb.cols  ? ".depth.width"
+                                                                            : ".depth.height"),
+                                     "rgb " + std::to_string(in.rgb.cols) + "x" +
                                                            std::to_string(in.rgb.rows) + ", depth " +
                                                            std::to_string(in.depth_m.cols) + "x" +
                                                            std::to_string(in.depth_m.rows) + " and intrinsics " +

@@ -428,3 +428,12 @@ TEST(TokenizerJson, MalformedFilesNameTheBadField) {
   }
   EXPECT_THROW(im::Tokenizer::load(kData + "does_not_exist.json"), im::TokenizerError);
 }
+
+TEST(Tokenizer, InvalidUtf8OffsetFindsTheFirstBadSequence) {
+  EXPECT_FALSE(im::invalid_utf8_offset("plain ascii").has_value());
+  EXPECT_FALSE(im::invalid_utf8_offset("caf\xc3\xa9 \xf0\x9f\x99\x82").has_value());  // é and an emoji
+  EXPECT_EQ(im::invalid_utf8_offset("ab\xff"), 2u);
+  EXPECT_EQ(im::invalid_utf8_offset("a\xc0\xaf"), 1u);          // overlong '/'
+  EXPECT_EQ(im::invalid_utf8_offset("xy\xed\xa0\x80"), 2u);     // surrogate
+  EXPECT_EQ(im::invalid_utf8_offset("\xe2\x82"), 0u);           // truncated
+}

@@ -124,6 +124,16 @@ TEST(Wire, MalformedImagesNameTheField) {
   auto png = protocol::encode_rgb(test_rgb(), wire::ENC_PNG);
   png.width(99);
   EXPECT_EQ(field_of([&] { protocol::decode_rgb(png, "f.rgb"); }), "f.rgb.width");
+  // A bad height is named .height (issue 18: it was named .width).
+  img = protocol::encode_rgb(test_rgb(), wire::ENC_RAW_RGB8);
+  img.height(0);
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(img, "f.rgb"); }), "f.rgb.height");
+  const cv::Mat tall(12, 4, CV_8UC3, cv::Scalar(1, 2, 3));
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(protocol::encode_rgb(tall, wire::ENC_RAW_RGB8), "f.rgb", {8, 8}); }),
+            "f.rgb.height");
+  auto png_h = protocol::encode_rgb(test_rgb(), wire::ENC_PNG);
+  png_h.height(99);
+  EXPECT_EQ(field_of([&] { protocol::decode_rgb(png_h, "f.rgb"); }), "f.rgb.height");
   png.data().resize(10);
   EXPECT_EQ(field_of([&] { protocol::decode_rgb(png, "f.rgb"); }), "f.rgb.data");
   auto depth_as_rgb = protocol::encode_depth(test_depth(), wire::ENC_RAW_DEPTH_F32);

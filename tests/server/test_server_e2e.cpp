@@ -266,6 +266,17 @@ TEST(ServerE2E, QaAndGroundingOnAnUploadedScene) {
   auto bn = c.call(named);
   EXPECT_EQ(bn.error(), wire::INVALID_ARGUMENT);
   EXPECT_EQ(bn.error_field(), "upload_scene.scene_name");
+  // Text that is not UTF-8 is the client's error, named (issue 18: it was INTERNAL).
+  auto bad_question = c.call(qa(scene, "what is \xff\xfe here?"));
+  EXPECT_EQ(bad_question.error(), wire::INVALID_ARGUMENT) << bad_question.error_message();
+  EXPECT_EQ(bad_question.error_field(), "qa.question");
+  EXPECT_NE(bad_question.error_message().find("byte offset 8"), std::string::npos) << bad_question.error_message();
+  auto bad_situation = qa(scene, "what is on my left?");
+  bad_situation.qa().situation("I stand by the \xc0\xaf sink");  // an overlong '/'
+  EXPECT_EQ(c.call(bad_situation).error_field(), "qa.situation");
+  g.ground().proposals_world({});
+  g.ground().description("the chair \xed\xa0\x80");  // a UTF-16 surrogate
+  EXPECT_EQ(c.call(g).error_field(), "ground.description");
   auto missing = c.call(qa("scene-does-not-exist", "hello?"));
   EXPECT_EQ(missing.error(), wire::NOT_FOUND);
   EXPECT_EQ(missing.error_field(), "qa.scene_id");

@@ -14,6 +14,7 @@
 
 #include <cstdint>
 #include <stdexcept>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <unordered_map>
@@ -39,6 +40,11 @@ char32_t byte_to_unicode(uint8_t b);
 std::string bytes_to_unicode_string(std::string_view bytes);
 // Inverse; throws TokenizerError naming the character if one is outside the byte-level alphabet.
 std::string unicode_string_to_bytes(std::string_view mapped);
+
+// Byte offset of the first invalid UTF-8 sequence in `text` (overlong forms, surrogates and code
+// points past U+10FFFF count as invalid), or nullopt when all of it is valid. What encode() would
+// refuse, for callers that must name a bad field before tokenizing (the server's text fields).
+std::optional<std::size_t> invalid_utf8_offset(std::string_view text);
 
 // Splits valid UTF-8 `text` as HF's Split(Regex, Isolated) with the Qwen2 pattern
 //   (?i:'s|'t|'re|'ve|'m|'ll|'d)|[^\r\n\p{L}\p{N}]?\p{L}+|\p{N}| ?[^\s\p{L}\p{N}]+[\r\n]*|
