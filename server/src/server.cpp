@@ -24,6 +24,36 @@ void check_text(const std::string& text, const std::string& field, bool required
     throw protocol::FieldError(field, "contains a special-token spelling \"<|\"");
 }
 
+// The request's body member for its kind (the IDL's Request field names).
+std::string section_of(wire::RequestKind kind) {
+  switch (kind) {
+    case wire::REQ_HANDSHAKE: return "handshake";
+    case wire::REQ_STATUS: return "status";
+    case wire::REQ_OPEN_SESSION: return "open_session";
+    case wire::REQ_OBSERVE:
+    case wire::REQ_OBSERVE_ACT: return "observe";
+    case wire::REQ_ACT: return "act";
+    case wire::REQ_CLOSE_SESSION: return "close_session";
+    case wire::REQ_UPLOAD_SCENE: return "upload_scene";
+    case wire::REQ_QA: return "qa";
+    case wire::REQ_GROUND: return "ground";
+    case wire::REQ_IMAGINE: return "imagine";
+    case wire::REQ_CANCEL: return "cancel";
+    case wire::REQ_RELOAD: return "reload";
+  }
+  return "kind";
+}
+
+// The field an std::invalid_argument from a library names: its text before the first colon when
+// that is a path inside this request's body ("observe.frame.step: ..."); otherwise (a library's
+// own name, "tsdf: ...") the body itself, so a client is never told a field that does not exist.
+std::string field_of(const std::string& message, wire::RequestKind kind) {
+  const std::string section = section_of(kind);
+  const std::string head = message.substr(0, message.find(':'));
+  if (head == section || head.rfind(section + ".", 0) == 0) return head;
+  return section;
+}
+
 PinholeCamera camera_from_wire(const wire::CameraIntrinsics& k, const std::string& field, int max_px) {
   PinholeCamera c;
   c.width = static_cast<int>(k.width());
@@ -341,10 +371,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
   } catch (const protocol::FieldError& e) {
     reply_error(req, t0, wire::INVALID_ARGUMENT, e.field, e.what());
   } catch (const std::invalid_argument& e) {
-    // Library validation ("observe.frame.step: ...") names the field before the colon.
-    const std::string what = e.what();
-    const auto colon = what.find(':');
-    reply_error(req, t0, wire::INVALID_ARGUMENT, colon == std::string::npos ? "" : what.substr(0, colon), what);
+    reply_error(req, t0, wire::INVALID_ARGUMENT, field_of(e.what(), req.kind()), e.what());
   } catch (const std::exception& e) {
     reply_error(req, t0, wire::INTERNAL, "", e.what());
   }
@@ -522,9 +549,7 @@ void Server::submit(const wire::Request& req, Clock::time_point t0, Job job, dou
                                             wire::SUPERSEDED, wire::CANCELLED,    wire::INTERNAL};
     const auto code = codes[static_cast<int>(res.outcome)];
     if (code != wire::OK) {
-      const auto colon = res.message.find(':');
-      reply_error(*keep, t0, code,
-                  code == wire::INVALID_ARGUMENT && colon != std::string::npos ? res.message.substr(0, colon) : "",
+      reply_error(*keep, t0, code, code == wire::INVALID_ARGUMENT ? field_of(res.message, keep->kind()) : "",
                   res.message, code == wire::REJECTED ? config_.scheduler.retry_after_ms : 0);
       return;
     }

@@ -115,11 +115,15 @@ NavSession::~NavSession() = default;
 double NavSession::observe(const FrameInput& frame) {
   const auto t0 = Clock::now();
   if (frame.rgb.cols != camera_.width || frame.rgb.rows != camera_.height)
-    throw std::invalid_argument("observe.frame.rgb.width: frame is " + std::to_string(frame.rgb.cols) + "x" +
+    throw std::invalid_argument(std::string(frame.rgb.cols != camera_.width ? "observe.frame.rgb.width"
+                                                                            : "observe.frame.rgb.height") +
+                                ": frame is " + std::to_string(frame.rgb.cols) + "x" +
                                 std::to_string(frame.rgb.rows) + " but the session camera is " +
                                 std::to_string(camera_.width) + "x" + std::to_string(camera_.height));
   if (frame.depth_m.size() != frame.rgb.size())
-    throw std::invalid_argument("observe.frame.depth.width: depth is " + std::to_string(frame.depth_m.cols) + "x" +
+    throw std::invalid_argument(std::string(frame.depth_m.cols != frame.rgb.cols ? "observe.frame.depth.width"
+                                                                                 : "observe.frame.depth.height") +
+                                ": depth is " + std::to_string(frame.depth_m.cols) + "x" +
                                 std::to_string(frame.depth_m.rows) + " but rgb is " + std::to_string(frame.rgb.cols) +
                                 "x" + std::to_string(frame.rgb.rows));
   std::lock_guard<std::mutex> lock(mutex_);

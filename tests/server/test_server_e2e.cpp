@@ -439,6 +439,9 @@ TEST(ServerE2E, MalformedFramesAreInvalidArgumentWhileOthersCarryOn) {
   auto other = observe_act(bad_session, 0);
   other.observe().frame(test_frame(0, Eigen::Vector3f::Zero(), 3.0f, 32, 24));
   expect_invalid(other, "observe.frame.rgb.width");
+  auto shorter = observe_act(bad_session, 0);
+  shorter.observe().frame(test_frame(0, Eigen::Vector3f::Zero(), 3.0f, 64, 24));
+  expect_invalid(shorter, "observe.frame.rgb.height");
   // NaN depth.
   auto nan = observe_act(bad_session, 0);
   {
