@@ -42,6 +42,9 @@ void ServerConfig::validate() const {
   if (endpoint_threads < 1 || endpoint_threads > 64)
     throw std::invalid_argument("endpoint_threads must be in [1, 64] (got " + std::to_string(endpoint_threads) + ")");
   if (default_deadline_ms < 1) throw std::invalid_argument("default_deadline_ms must be >= 1");
+  if (max_deadline_ms < default_deadline_ms)
+    throw std::invalid_argument("max_deadline_ms = " + std::to_string(max_deadline_ms) +
+                                ": must be >= default_deadline_ms (" + std::to_string(default_deadline_ms) + ")");
   if (max_image_px < 16) throw std::invalid_argument("max_image_px must be >= 16");
   if (exit_after_idle_s < 0) throw std::invalid_argument("exit_after_idle_s must be >= 0");
   if (decode_weights != "f32" && decode_weights != "bf16")
@@ -59,6 +62,7 @@ nlohmann::json ServerConfig::to_json() const {
           {"metrics_port", metrics_port},
           {"endpoint_threads", endpoint_threads},
           {"default_deadline_ms", default_deadline_ms},
+          {"max_deadline_ms", max_deadline_ms},
           {"max_image_px", max_image_px},
           {"max_requests", max_requests},
           {"exit_after_idle_s", exit_after_idle_s},
@@ -91,6 +95,8 @@ nlohmann::json ServerConfig::to_json() const {
            {{"max_scenes", scene.max_scenes},
             {"max_views", scene.max_views},
             {"grounding_views", scene.grounding_views},
+            {"max_upload_views", scene.max_upload_views},
+            {"max_proposals", scene.max_proposals},
             {"view_px", scene.view_px},
             {"map_px", scene.map_px},
             {"voxel_size", scene.voxel_size},
@@ -102,7 +108,7 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   ServerConfig c;
   reject_unknown(j,
                  {"checkpoint", "random_init", "domain", "qos", "metrics_port", "endpoint_threads", "default_deadline_ms",
-                  "max_image_px", "max_requests", "exit_after_idle_s", "log_level", "decode_weights", "scheduler", "session",
+                  "max_deadline_ms", "max_image_px", "max_requests", "exit_after_idle_s", "log_level", "decode_weights", "scheduler", "session",
                   "scene"},
                  "");
   take(j, "checkpoint", c.checkpoint, "");
@@ -112,6 +118,7 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   take(j, "metrics_port", c.metrics_port, "");
   take(j, "endpoint_threads", c.endpoint_threads, "");
   take(j, "default_deadline_ms", c.default_deadline_ms, "");
+  take(j, "max_deadline_ms", c.max_deadline_ms, "");
   take(j, "max_image_px", c.max_image_px, "");
   take(j, "max_requests", c.max_requests, "");
   take(j, "exit_after_idle_s", c.exit_after_idle_s, "");
@@ -157,12 +164,14 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   }
   if (j.contains("scene")) {
     const auto& s = j.at("scene");
-    reject_unknown(s, {"max_scenes", "max_views", "grounding_views", "view_px", "map_px", "voxel_size", "floor_z",
+    reject_unknown(s, {"max_scenes", "max_views", "grounding_views", "max_upload_views", "max_proposals", "view_px", "map_px", "voxel_size", "floor_z",
                        "map_variant"},
                    "scene.");
     take(s, "max_scenes", c.scene.max_scenes, "scene.");
     take(s, "max_views", c.scene.max_views, "scene.");
     take(s, "grounding_views", c.scene.grounding_views, "scene.");
+    take(s, "max_upload_views", c.scene.max_upload_views, "scene.");
+    take(s, "max_proposals", c.scene.max_proposals, "scene.");
     if (s.contains("map_variant")) {
       if (!s["map_variant"].is_string())
         throw std::invalid_argument("scene.map_variant must be a string, got " + s["map_variant"].dump());

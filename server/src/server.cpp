@@ -234,6 +234,9 @@ void Server::handle(wire::Request&& req, bool overloaded) {
                                                          std::to_string(wire::WIRE_PROTOCOL_VERSION));
     if (req.priority() != wire::PRIO_INTERACTIVE && req.priority() != wire::PRIO_BATCH)
       throw protocol::FieldError("priority", std::to_string(req.priority()) + " is not PRIO_INTERACTIVE or PRIO_BATCH");
+    if (req.deadline_ms() > static_cast<std::uint32_t>(config_.max_deadline_ms))
+      throw protocol::FieldError("deadline_ms", std::to_string(req.deadline_ms()) + " exceeds the limit " +
+                                                    std::to_string(config_.max_deadline_ms) + " (max_deadline_ms)");
     const bool model_kind = req.kind() == wire::REQ_ACT || req.kind() == wire::REQ_OBSERVE_ACT ||
                             req.kind() == wire::REQ_QA || req.kind() == wire::REQ_GROUND ||
                             req.kind() == wire::REQ_IMAGINE || req.kind() == wire::REQ_RELOAD;
@@ -261,7 +264,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
         h.limits().max_message_bytes(8u << 20);  // the shared-memory segment of localhost.xml
         h.limits().max_queue(static_cast<uint32_t>(config_.scheduler.max_queue));
         h.limits().max_sessions(static_cast<uint32_t>(config_.session.max_sessions));
-        h.limits().max_scene_views(static_cast<uint32_t>(config_.scene.max_views));
+        h.limits().max_scene_views(static_cast<uint32_t>(config_.scene.max_upload_views));
         h.limits().default_deadline_ms(static_cast<uint32_t>(config_.default_deadline_ms));
         h.model(model_info());
         reply(r, req, t0);
@@ -319,6 +322,10 @@ void Server::handle(wire::Request&& req, bool overloaded) {
         } else {
           const auto& g = req.ground();
           check_text(g.description(), "ground.description", true);
+          if (g.proposals_world().size() > config_.scene.max_proposals)
+            throw protocol::FieldError("ground.proposals_world",
+                                       std::to_string(g.proposals_world().size()) + " proposals; the limit is " +
+                                           std::to_string(config_.scene.max_proposals) + " (scene.max_proposals)");
           job.request.scene = scenes_.find(g.scene_id());
           if (!job.request.scene) {
             reply_error(req, t0, wire::NOT_FOUND, "ground.scene_id", "no scene '" + g.scene_id() + "'");
@@ -427,6 +434,14 @@ void Server::on_open(const wire::Request& req, Clock::time_point t0) {
     return;
   }
   check_text(o.instruction(), "open_session.instruction", true);
+  if (o.options().max_steps() > config_.session.max_steps)
+    throw protocol::FieldError("open_session.options.max_steps",
+                               std::to_string(o.options().max_steps()) + " exceeds the limit " +
+                                   std::to_string(config_.session.max_steps) + " (session.max_steps)");
+  if (o.options().idle_timeout_ms() > static_cast<std::uint32_t>(config_.session.idle_timeout_ms))
+    throw protocol::FieldError("open_session.options.idle_timeout_ms",
+                               std::to_string(o.options().idle_timeout_ms()) + " exceeds the limit " +
+                                   std::to_string(config_.session.idle_timeout_ms) + " (session.idle_timeout_ms)");
   const auto cam = camera_from_wire(o.intrinsics(), "open_session.intrinsics", config_.max_image_px);
   std::shared_ptr<NavSession> s;
   try {
@@ -488,8 +503,10 @@ void Server::on_upload(const wire::Request& req, Clock::time_point t0) {
       scene = scenes_.add_named(u.scene_name());
     } else {
       if (u.views().empty()) throw protocol::FieldError("upload_scene.views", "no views and no scene_name");
-      if (u.views().size() > 256)
-        throw protocol::FieldError("upload_scene.views", std::to_string(u.views().size()) + " views; the limit is 256");
+      if (u.views().size() > config_.scene.max_upload_views)
+        throw protocol::FieldError("upload_scene.views", std::to_string(u.views().size()) + " views; the limit is " +
+                                                             std::to_string(config_.scene.max_upload_views) +
+                                                             " (scene.max_upload_views)");
       std::vector<SceneViewInput> views;
       for (std::size_t i = 0; i < u.views().size(); ++i) {
         const auto& v = u.views()[i];

@@ -68,6 +68,10 @@ data::StaticConfig SceneConfig::statics() const {
 
 void SceneConfig::validate() const {
   if (max_scenes < 1) throw std::invalid_argument("scene.max_scenes must be >= 1");
+  if (max_upload_views < 1 || max_upload_views > 1024)
+    throw std::invalid_argument("scene.max_upload_views = " + std::to_string(max_upload_views) + ": must be in 1..1024");
+  if (max_proposals > 4096)
+    throw std::invalid_argument("scene.max_proposals = " + std::to_string(max_proposals) + ": must be in 0..4096");
   if (max_views < 1 || max_views > 64)
     throw std::invalid_argument("scene.max_views = " + std::to_string(max_views) + ": must be in 1..64");
   if (grounding_views < 1 || grounding_views > max_views)

@@ -20,6 +20,7 @@ struct ServerConfig {
   int metrics_port = 9464;       // 127.0.0.1 only; 0 = pick a free port; -1 = off
   int endpoint_threads = 2;      // validation / image decoding / TSDF workers
   int default_deadline_ms = 30000;
+  int max_deadline_ms = 120000;  // a request's deadline_ms above this is INVALID_ARGUMENT
   int max_image_px = 1024;       // per side
   std::uint64_t max_requests = 0;      // bounded mode: drain and exit after this many replies (0 = no limit)
   double exit_after_idle_s = 0;        // bounded mode: drain and exit after this long without a request

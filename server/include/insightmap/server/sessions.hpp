@@ -34,6 +34,8 @@ namespace insightmap::server {
 
 struct SessionConfig {
   std::size_t max_sessions = 64;
+  // max_steps and idle_timeout_ms are the defaults of a session that asks for 0 and the most a
+  // session may ask for (open_session.options.* above them is INVALID_ARGUMENT).
   int idle_timeout_ms = 300000;
   // Defaults are the corpus' (data::NavConfig); change them only with a checkpoint trained so.
   std::size_t max_history_views = 10;   // H_t size (tasks::sample_history), TaskConfig::max_history_views
@@ -132,6 +134,8 @@ struct SceneConfig {
   // the training scenes were.
   std::size_t max_views = 24;        // data::StaticConfig::qa_views: views chosen for QA / situated QA
   std::size_t grounding_views = 16;  // data::StaticConfig::grounding_views: the first of them for grounding
+  std::size_t max_upload_views = 64; // views one upload_scene may carry (handshake: max_scene_views)
+  std::size_t max_proposals = 256;   // ground.proposals_world entries one request may carry
   int view_px = 64;                  // data::StaticConfig::view_px
   int map_px = 64;                   // data::StaticConfig::map_px
   float voxel_size = 0.08f;          // data::StaticConfig::voxel_size
