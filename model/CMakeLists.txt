@@ -5,6 +5,6 @@
 #   insightmap_model      (llm.cmake)       MoT decoder, packed sequences, losses, Bagel model, KV cache,
 #                                           decoding, flow sampling, AdamW (alias insightmap::model)
 include(${CMAKE_CURRENT_SOURCE_DIR}/base.cmake)
-include(${CMAKE_CURRENT_SOURCE_DIR}/vision.cmake OPTIONAL)
-include(${CMAKE_CURRENT_SOURCE_DIR}/tokenizer.cmake OPTIONAL)
-include(${CMAKE_CURRENT_SOURCE_DIR}/llm.cmake OPTIONAL)
+include(${CMAKE_CURRENT_SOURCE_DIR}/vision.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/tokenizer.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/llm.cmake)

@@ -11,7 +11,12 @@ insightmap_add_test(test_llm_parity SOURCES test_llm_parity.cpp DEPS insightmap:
 # products, Eigen element-wise code), which machines without AVX-512 take.
 insightmap_add_test(test_kernels SOURCES test_kernels.cpp DEPS insightmap::model LABELS unit TIMEOUT 60)
 target_include_directories(test_kernels PRIVATE ${CMAKE_SOURCE_DIR}/model/src)
-add_test(NAME test_kernels_portable COMMAND test_kernels)
+# The Vecmath tests exercise the AVX-512 kernels themselves; on a machine without AVX-512 they skip,
+# and ctest reports them as skipped (not passed) through their own entry.
+set_tests_properties(test_kernels PROPERTIES ENVIRONMENT "GTEST_FILTER=-Vecmath.*")
+add_test(NAME test_kernels_avx512 COMMAND test_kernels --gtest_filter=Vecmath.*)
+set_tests_properties(test_kernels_avx512 PROPERTIES LABELS unit TIMEOUT 60 SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
+add_test(NAME test_kernels_portable COMMAND test_kernels --gtest_filter=-Vecmath.*)
 add_test(NAME test_llm_model_portable COMMAND test_llm_model)
 add_test(NAME parity_bagel_tiny_portable
   COMMAND $<TARGET_FILE:insightmap-parity> ${CMAKE_SOURCE_DIR}/tests/data/bagel-tiny --failures-only)

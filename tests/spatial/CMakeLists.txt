@@ -1,3 +1,3 @@
 # Tests of spatial/: sim.cmake (scene, renderer, navigation) and fusion.cmake (TSDF, maps).
-include(${CMAKE_CURRENT_SOURCE_DIR}/sim.cmake OPTIONAL)
-include(${CMAKE_CURRENT_SOURCE_DIR}/fusion.cmake OPTIONAL)
+include(${CMAKE_CURRENT_SOURCE_DIR}/sim.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/fusion.cmake)
