@@ -93,6 +93,7 @@ nlohmann::json ServerConfig::to_json() const {
             {"max_steps", session.max_steps}}},
           {"scene",
            {{"max_scenes", scene.max_scenes},
+            {"evict_idle_ms", scene.evict_idle_ms},
             {"max_views", scene.max_views},
             {"grounding_views", scene.grounding_views},
             {"max_upload_views", scene.max_upload_views},
@@ -164,10 +165,11 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   }
   if (j.contains("scene")) {
     const auto& s = j.at("scene");
-    reject_unknown(s, {"max_scenes", "max_views", "grounding_views", "max_upload_views", "max_proposals", "view_px", "map_px", "voxel_size", "floor_z",
+    reject_unknown(s, {"max_scenes", "evict_idle_ms", "max_views", "grounding_views", "max_upload_views", "max_proposals", "view_px", "map_px", "voxel_size", "floor_z",
                        "map_variant"},
                    "scene.");
     take(s, "max_scenes", c.scene.max_scenes, "scene.");
+    take(s, "evict_idle_ms", c.scene.evict_idle_ms, "scene.");
     take(s, "max_views", c.scene.max_views, "scene.");
     take(s, "grounding_views", c.scene.grounding_views, "scene.");
     take(s, "max_upload_views", c.scene.max_upload_views, "scene.");

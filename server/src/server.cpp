@@ -314,7 +314,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
           check_text(q.situation(), "qa.situation", false);
           job.request.scene = scenes_.find(q.scene_id());
           if (!job.request.scene) {
-            reply_error(req, t0, wire::NOT_FOUND, "qa.scene_id", "no scene '" + q.scene_id() + "'");
+            reply_error(req, t0, wire::NOT_FOUND, "qa.scene_id", "no scene '" + q.scene_id() + "' (never uploaded, or evicted; upload it again)");
             return;
           }
           job.request.text = q.question();
@@ -328,7 +328,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
                                            std::to_string(config_.scene.max_proposals) + " (scene.max_proposals)");
           job.request.scene = scenes_.find(g.scene_id());
           if (!job.request.scene) {
-            reply_error(req, t0, wire::NOT_FOUND, "ground.scene_id", "no scene '" + g.scene_id() + "'");
+            reply_error(req, t0, wire::NOT_FOUND, "ground.scene_id", "no scene '" + g.scene_id() + "' (never uploaded, or evicted; upload it again)");
             return;
           }
           job.request.text = g.description();
@@ -536,6 +536,7 @@ void Server::on_upload(const wire::Request& req, Clock::time_point t0) {
     return;
   }
   metrics_.set("insightmap_scenes", "", static_cast<double>(scenes_.size()));
+  metrics_.set("insightmap_scenes_evicted_total", "", static_cast<double>(scenes_.evicted()));
   log_event("info", "scene_added", {{"scene", scene->id}, {"views", scene->views.size()}, {"input_views", scene->input_views}});
   wire::Reply r;
   r.scene().scene_id(scene->id);

@@ -68,6 +68,7 @@ data::StaticConfig SceneConfig::statics() const {
 
 void SceneConfig::validate() const {
   if (max_scenes < 1) throw std::invalid_argument("scene.max_scenes must be >= 1");
+  if (evict_idle_ms < 0) throw std::invalid_argument("scene.evict_idle_ms = " + std::to_string(evict_idle_ms) + ": must be >= 0");
   if (max_upload_views < 1 || max_upload_views > 1024)
     throw std::invalid_argument("scene.max_upload_views = " + std::to_string(max_upload_views) + ": must be in 1..1024");
   if (max_proposals > 4096)
@@ -260,6 +261,10 @@ SceneStore::SceneStore(const SceneConfig& config) : config_(config) { config_.va
 
 std::shared_ptr<const SceneData> SceneStore::add(std::vector<SceneViewInput> views) {
   if (views.empty()) throw std::invalid_argument("upload_scene.views: no views and no scene_name");
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    make_room_locked();  // before any fusion work: a full store answers at once
+  }
   std::vector<data::SceneFrame> frames(views.size());
   for (std::size_t i = 0; i < views.size(); ++i) {
     frames[i].rgb = views[i].rgb;
@@ -309,6 +314,10 @@ std::vector<data::SceneFrame> render_named_scene(const std::string& name, const 
 #endif
 
 std::shared_ptr<const SceneData> SceneStore::add_named(const std::string& name) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    make_room_locked();
+  }
 #ifdef INSIGHTMAP_SERVER_HAVE_SIM
   float floor_z = 0.0f;
   const std::vector<data::SceneFrame> frames = render_named_scene(name, config_.statics(), &floor_z);
@@ -334,18 +343,40 @@ tasks::Context scene_request_context(const ModelRequest& r, const tasks::TaskCon
 
 std::shared_ptr<const SceneData> SceneStore::insert(std::shared_ptr<SceneData> scene) {
   std::lock_guard<std::mutex> lock(mutex_);
-  if (scenes_.size() >= config_.max_scenes)
-    throw std::runtime_error("too many scenes (" + std::to_string(scenes_.size()) + "/" +
-                             std::to_string(config_.max_scenes) + ")");
+  make_room_locked();  // again: another upload may have taken the room while this one was fused
   scene->id = "scene-" + std::to_string(next_++) + "-" + random_suffix();
-  scenes_[scene->id] = scene;
+  scenes_[scene->id] = {scene, std::chrono::steady_clock::now()};
   return scene;
+}
+
+void SceneStore::make_room_locked() {
+  if (scenes_.size() < config_.max_scenes) return;
+  const auto now = std::chrono::steady_clock::now();
+  auto victim = scenes_.end();
+  for (auto it = scenes_.begin(); it != scenes_.end(); ++it) {
+    const bool held = it->second.scene.use_count() > 1;  // a request or a reply still uses it
+    const bool idle = now - it->second.last_used >= std::chrono::milliseconds(config_.evict_idle_ms);
+    if (!held && idle && (victim == scenes_.end() || it->second.last_used < victim->second.last_used)) victim = it;
+  }
+  if (victim == scenes_.end())
+    throw std::runtime_error("too many scenes (" + std::to_string(scenes_.size()) + "/" +
+                             std::to_string(config_.max_scenes) + "), none unused for scene.evict_idle_ms (" +
+                             std::to_string(config_.evict_idle_ms) + " ms); retry later");
+  scenes_.erase(victim);
+  ++evicted_;
 }
 
 std::shared_ptr<const SceneData> SceneStore::find(const std::string& id) const {
   std::lock_guard<std::mutex> lock(mutex_);
   auto it = scenes_.find(id);
-  return it == scenes_.end() ? nullptr : it->second;
+  if (it == scenes_.end()) return nullptr;
+  it->second.last_used = std::chrono::steady_clock::now();
+  return it->second.scene;
+}
+
+std::uint64_t SceneStore::evicted() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return evicted_;
 }
 
 std::size_t SceneStore::size() const {

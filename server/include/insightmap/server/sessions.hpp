@@ -20,6 +20,7 @@
 #include <Eigen/Geometry>
 #include <opencv2/core/mat.hpp>
 
+#include <chrono>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -128,7 +129,11 @@ struct SceneViewInput {
 };
 
 struct SceneConfig {
+  // At max_scenes an upload evicts the least recently used scene that no request holds and that
+  // has been idle (no find) for at least evict_idle_ms; with none such it is REJECTED before any
+  // fusion work. A client whose scene was evicted gets NOT_FOUND and uploads it again.
   std::size_t max_scenes = 32;
+  int evict_idle_ms = 60000;
   // The scene builder's settings (data::build_scene_views, shared with the corpus); a checkpoint's
   // corpus.json replaces them at start-up (apply_checkpoint_corpus), so served scenes are built as
   // the training scenes were.
@@ -161,17 +166,27 @@ class SceneStore {
   // navigation grid's floor (needs the spatial simulator; throws std::invalid_argument naming the
   // name otherwise).
   std::shared_ptr<const SceneData> add_named(const std::string& name);
+  // The scene, or nullptr; a hit counts as a use (it restarts the scene's idle time).
   std::shared_ptr<const SceneData> find(const std::string& id) const;
   std::size_t size() const;
+  std::uint64_t evicted() const;  // scenes evicted since start
   const SceneConfig& config() const { return config_; }
 
  private:
+  struct Entry {
+    std::shared_ptr<const SceneData> scene;
+    std::chrono::steady_clock::time_point last_used;
+  };
   std::shared_ptr<const SceneData> build(const std::vector<data::SceneFrame>& frames, float floor_z);
   std::shared_ptr<const SceneData> insert(std::shared_ptr<SceneData> scene);
+  // With mutex_ held: true when a scene fits (evicting one if needed); throws std::runtime_error
+  // (the server answers REJECTED) when the store is full of scenes in use or recently used.
+  void make_room_locked();
   SceneConfig config_;
   mutable std::mutex mutex_;
-  std::map<std::string, std::shared_ptr<const SceneData>> scenes_;
+  mutable std::map<std::string, Entry> scenes_;
   std::uint64_t next_ = 1;
+  std::uint64_t evicted_ = 0;
 };
 
 // The context of a scene request (qa / sqa / ground): the scene's inputs for its task (SceneData::qa
