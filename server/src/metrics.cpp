@@ -175,9 +175,11 @@ void MetricsHttpServer::loop() {
     if (!(fds[0].revents & POLLIN)) continue;
     const int c = ::accept4(fd_, nullptr, nullptr, SOCK_CLOEXEC);
     if (c < 0) continue;
-    // One request per connection; the request line is all we read (bounded, 2 s).
+    // One request per connection; the request line is all we read, and the reply is sent, each
+    // bounded by 2 s, so a client that never reads cannot hold this thread (or the shutdown join).
     timeval tv{2, 0};
     ::setsockopt(c, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
+    ::setsockopt(c, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof(tv));
     char buf[2048];
     const ssize_t n = ::recv(c, buf, sizeof(buf) - 1, 0);
     std::string req = n > 0 ? std::string(buf, static_cast<size_t>(n)) : "";

@@ -195,6 +195,7 @@ void Server::reply(wire::Reply& r, const wire::Request& req, Clock::time_point r
   r.kind(req.kind());
   r.timings().total_ms(static_cast<float>(ms_since(received)));
   transport_->send(r);
+  metrics_.set("insightmap_replies_dropped_total", "", static_cast<double>(transport_->replies_dropped()));
   ++replies_;
   if (req.kind() != wire::REQ_STATUS && req.kind() != wire::REQ_HANDSHAKE) ++counted_replies_;
   metrics_.observe("insightmap_stage_seconds", "stage=\"total\"", ms_since(received) / 1e3);

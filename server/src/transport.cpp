@@ -5,7 +5,9 @@
 
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 
+#include <algorithm>
 #include <functional>
+#include <optional>
 
 namespace insightmap::server {
 
@@ -13,8 +15,8 @@ namespace fdds = eprosima::fastdds::dds;
 using eprosima::fastrtps::types::ReturnCode_t;
 
 DdsTransport::DdsTransport(const protocol::QosSet& qos, int domain, Handler handler, int workers,
-                           std::size_t max_pending)
-    : handler_(std::move(handler)), max_pending_(max_pending) {
+                           std::size_t max_pending, std::size_t max_replies)
+    : handler_(std::move(handler)), max_pending_(max_pending), max_replies_(std::max<std::size_t>(max_replies, 1)) {
   protocol::register_wire_type_objects();
   protocol::load_qos_set(qos);
   participant_ = std::make_unique<protocol::Participant>(qos.xml_path, qos.participant, domain);
@@ -52,11 +54,22 @@ bool is_session_kind(wire::RequestKind k) {
 
 void DdsTransport::send(wire::Reply reply) {
   const bool robot = is_session_kind(reply.kind());
+  std::optional<wire::Reply> dropped;
   {
     std::lock_guard<std::mutex> lock(send_mutex_);
-    send_queue_[robot ? 0 : 1].push_back(std::move(reply));
+    auto& q = send_queue_[robot ? 0 : 1];
+    if (q.size() >= max_replies_) {
+      dropped = std::move(q.front());
+      q.pop_front();
+    }
+    q.push_back(std::move(reply));
   }
   send_cv_.notify_one();
+  if (dropped) {
+    ++replies_dropped_;
+    log_event("error", "reply_dropped",
+              {{"client", dropped->client_id()}, {"seq", dropped->seq()}, {"queue_limit", max_replies_}});
+  }
 }
 
 void DdsTransport::send_loop() {
@@ -124,8 +137,15 @@ void DdsTransport::read_loop(fdds::DataReader* reader) {
         if (w.queue[0].size() + w.queue[1].size() >= max_pending_) overloaded = true;
         else w.queue[robot ? 0 : 1].push_back(std::move(req));
       }
-      if (overloaded) handler_(std::move(req), true);
-      else w.cv.notify_one();
+      if (!overloaded) {
+        w.cv.notify_one();
+        continue;
+      }
+      try {  // the overload answer runs on this reader thread: nothing it throws may end it
+        handler_(std::move(req), true);
+      } catch (const std::exception& e) {
+        log_event("error", "endpoint_failed", {{"error", e.what()}});
+      }
     }
   }
 }

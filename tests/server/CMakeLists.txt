@@ -30,6 +30,12 @@ if(TARGET insightmap_spatial)
     TIMEOUT 240)
 endif()
 
+insightmap_add_test(test_transport
+  SOURCES test_transport.cpp
+  DEPS insightmap::server
+  LABELS unit
+  TIMEOUT 60)
+
 insightmap_add_test(test_scene_store
   SOURCES test_scene_store.cpp
   DEPS insightmap::server

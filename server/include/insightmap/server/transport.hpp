@@ -31,7 +31,10 @@ namespace insightmap::server {
 class DdsTransport {
  public:
   using Handler = std::function<void(wire::Request&& request, bool overloaded)>;
-  DdsTransport(const protocol::QosSet& qos, int domain, Handler handler, int workers, std::size_t max_pending = 256);
+  // max_replies bounds each class of the reply queue (robot sessions / the others): past it the
+  // oldest queued reply of that class is dropped, logged ("reply_dropped") and counted.
+  DdsTransport(const protocol::QosSet& qos, int domain, Handler handler, int workers, std::size_t max_pending = 256,
+               std::size_t max_replies = 1024);
   ~DdsTransport();  // stop()
   DdsTransport(const DdsTransport&) = delete;
   DdsTransport& operator=(const DdsTransport&) = delete;
@@ -44,6 +47,7 @@ class DdsTransport {
   // A write the DDS writer refuses is logged ("reply_write_failed") and counted in send_failures().
   void send(wire::Reply reply);
   std::uint64_t send_failures() const { return send_failures_.load(); }
+  std::uint64_t replies_dropped() const { return replies_dropped_.load(); }
   // Stops the reader threads (no new requests), finishes what the workers hold, joins them.
   void stop();
   std::uint64_t received() const { return received_.load(); }
@@ -63,6 +67,7 @@ class DdsTransport {
 
   Handler handler_;
   std::size_t max_pending_;
+  std::size_t max_replies_;
   std::unique_ptr<protocol::Participant> participant_;
   eprosima::fastdds::dds::DataReader* request_reader_ = nullptr;
   eprosima::fastdds::dds::DataReader* frames_reader_ = nullptr;
@@ -73,6 +78,7 @@ class DdsTransport {
   bool sending_ = false;
   std::thread sender_;
   std::atomic<std::uint64_t> send_failures_{0};
+  std::atomic<std::uint64_t> replies_dropped_{0};
   std::vector<std::unique_ptr<Worker>> workers_;
   std::vector<std::thread> readers_;
   std::atomic<bool> reading_{false}, working_{false};
