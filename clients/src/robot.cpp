@@ -155,9 +155,17 @@ eval::NavDecision RemoteNavPolicy::act(const eval::NavStepInput& in) {
       break;
     } catch (const TimeoutError&) {
       if (attempt >= config_.resume_attempts) throw;
-      // Lost contact: new participant, same client id, re-attach to the session.
+      // Lost contact: new participant, same client id, re-attach to the session; a server that
+      // restarted meanwhile has no such session (NOT_FOUND "server restarted"), so the episode
+      // goes on in a new one (its spatial memory starts again from this frame).
       client_.reconnect();
-      session_ = client_.open_session(instruction_, intrinsics_, {}, session_).session_id();
+      try {
+        session_ = client_.open_session(instruction_, intrinsics_, {}, session_).session_id();
+      } catch (const ServerError& e) {
+        if (e.code != wire::NOT_FOUND) throw;
+        session_ = client_.open_session(instruction_, intrinsics_, {}).session_id();
+        ++new_sessions_;
+      }
     }
   }
   s.server = r.timings();

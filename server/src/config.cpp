@@ -42,6 +42,7 @@ void ServerConfig::validate() const {
   if (endpoint_threads < 1 || endpoint_threads > 64)
     throw std::invalid_argument("endpoint_threads must be in [1, 64] (got " + std::to_string(endpoint_threads) + ")");
   if (default_deadline_ms < 1) throw std::invalid_argument("default_deadline_ms must be >= 1");
+  if (drain_timeout_ms < 0) throw std::invalid_argument("drain_timeout_ms = " + std::to_string(drain_timeout_ms) + ": must be >= 0");
   if (max_deadline_ms < default_deadline_ms)
     throw std::invalid_argument("max_deadline_ms = " + std::to_string(max_deadline_ms) +
                                 ": must be >= default_deadline_ms (" + std::to_string(default_deadline_ms) + ")");
@@ -57,12 +58,14 @@ void ServerConfig::validate() const {
 nlohmann::json ServerConfig::to_json() const {
   return {{"checkpoint", checkpoint},
           {"random_init", random_init},
+          {"reload_dir", reload_dir},
           {"domain", domain},
           {"qos", qos},
           {"metrics_port", metrics_port},
           {"endpoint_threads", endpoint_threads},
           {"default_deadline_ms", default_deadline_ms},
           {"max_deadline_ms", max_deadline_ms},
+          {"drain_timeout_ms", drain_timeout_ms},
           {"max_image_px", max_image_px},
           {"max_requests", max_requests},
           {"exit_after_idle_s", exit_after_idle_s},
@@ -108,18 +111,20 @@ nlohmann::json ServerConfig::to_json() const {
 ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   ServerConfig c;
   reject_unknown(j,
-                 {"checkpoint", "random_init", "domain", "qos", "metrics_port", "endpoint_threads", "default_deadline_ms",
-                  "max_deadline_ms", "max_image_px", "max_requests", "exit_after_idle_s", "log_level", "decode_weights", "scheduler", "session",
+                 {"checkpoint", "random_init", "reload_dir", "domain", "qos", "metrics_port", "endpoint_threads", "default_deadline_ms",
+                  "max_deadline_ms", "drain_timeout_ms", "max_image_px", "max_requests", "exit_after_idle_s", "log_level", "decode_weights", "scheduler", "session",
                   "scene"},
                  "");
   take(j, "checkpoint", c.checkpoint, "");
   take(j, "random_init", c.random_init, "");
+  take(j, "reload_dir", c.reload_dir, "");
   take(j, "domain", c.domain, "");
   take(j, "qos", c.qos, "");
   take(j, "metrics_port", c.metrics_port, "");
   take(j, "endpoint_threads", c.endpoint_threads, "");
   take(j, "default_deadline_ms", c.default_deadline_ms, "");
   take(j, "max_deadline_ms", c.max_deadline_ms, "");
+  take(j, "drain_timeout_ms", c.drain_timeout_ms, "");
   take(j, "max_image_px", c.max_image_px, "");
   take(j, "max_requests", c.max_requests, "");
   take(j, "exit_after_idle_s", c.exit_after_idle_s, "");

@@ -127,9 +127,9 @@ bool Scheduler::cancel(const RequestKey& key) {
     for (auto& q : queue_)
       for (auto it = q.begin(); it != q.end(); ++it)
         if (it->key == key) {
+          forget_locked(k, it->latest_only_key);
           removed.push_back(std::move(*it));
           q.erase(it);
-          known_.erase(k);
           break;
         }
     if (removed.empty()) cancel_requests_.insert(k);  // running: the loop drops it
@@ -152,12 +152,17 @@ void Scheduler::reload(std::function<std::unique_ptr<Engine>()> make, std::funct
   cv_.notify_all();
 }
 
-void Scheduler::drain() {
+bool Scheduler::drain(std::chrono::milliseconds timeout) {
   std::unique_lock<std::mutex> lock(mutex_);
   draining_ = true;
   cv_.notify_all();
-  if (!started_) return;
-  idle_cv_.wait(lock, [&] { return known_.empty() || stop_; });
+  if (!started_) return known_.empty();
+  const auto done = [&] { return known_.empty() || stop_; };
+  if (timeout == std::chrono::milliseconds::max()) {
+    idle_cv_.wait(lock, done);
+    return true;
+  }
+  return idle_cv_.wait_for(lock, timeout, done);
 }
 
 void Scheduler::stop() {
@@ -184,9 +189,17 @@ void Scheduler::stop() {
   for (auto& j : left) complete(j, Outcome::rejected, "server stopping", {});
 }
 
+void Scheduler::forget_locked(const std::string& k, const std::string& latest_only_key) {
+  known_.erase(k);
+  if (latest_only_key.empty()) return;
+  const auto n = newest_.find(latest_only_key);
+  if (n != newest_.end() && n->second == k) newest_.erase(n);
+}
+
 SchedulerStats Scheduler::stats() const {
   std::lock_guard<std::mutex> lock(mutex_);
   SchedulerStats s = stats_;
+  s.latest_only_keys = newest_.size();
   for (int p = 0; p < kNumPriorities; ++p) s.queued[p] = queue_[p].size();
   return s;
 }
@@ -237,7 +250,7 @@ void Scheduler::loop() {
       for (auto& q : queue_)
         for (auto it = q.begin(); it != q.end();) {
           if (it->deadline <= now) {
-            known_.erase(it->key.str());
+            forget_locked(it->key.str(), it->latest_only_key);
             expired.push_back(std::move(*it));
             it = q.erase(it);
           } else {
@@ -311,7 +324,7 @@ void Scheduler::loop() {
       it = active_.erase(it);
       {
         std::lock_guard<std::mutex> lock(mutex_);
-        known_.erase(k);
+        forget_locked(k, job.latest_only_key);
       }
       complete(job, o, o == Outcome::cancelled ? "cancelled by the client" : "superseded by a newer request of the same session", t);
     }
@@ -381,14 +394,14 @@ bool Scheduler::admit(Job job) {
   } catch (const std::invalid_argument& e) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      known_.erase(k);
+      forget_locked(k, job.latest_only_key);
     }
     complete(job, Outcome::invalid, e.what(), a.timings);
     return false;
   } catch (const std::exception& e) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      known_.erase(k);
+      forget_locked(k, job.latest_only_key);
     }
     log_event("error", "admit_failed", {{"request", k}, {"error", e.what()}});
     complete(job, Outcome::internal, e.what(), a.timings);
@@ -492,7 +505,7 @@ void Scheduler::finish_ready() {
     it = active_.erase(it);
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      known_.erase(job.key.str());
+      forget_locked(job.key.str(), job.latest_only_key);
     }
     complete(job, o, msg, t, std::move(result));
   }
@@ -511,7 +524,7 @@ void Scheduler::sweep_active() {
     it = active_.erase(it);
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      known_.erase(job.key.str());
+      forget_locked(job.key.str(), job.latest_only_key);
     }
     complete(job, failed ? Outcome::internal : Outcome::expired,
              failed ? "model prefill failed (see server log)" : "deadline passed while running", t);

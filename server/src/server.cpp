@@ -4,7 +4,9 @@
 #include "insightmap/protocol/wire.hpp"
 #include "insightmap/server/log.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <stdexcept>
 
 namespace insightmap::server {
@@ -23,6 +25,24 @@ void check_text(const std::string& text, const std::string& field, bool required
   if (text.find("<|") != std::string::npos)
     throw protocol::FieldError(field, "contains a special-token spelling \"<|\"");
 }
+
+}  // namespace
+
+// REQ_RELOAD's directory must lie inside the configured reload directory (symbolic links and ".."
+// resolved first), so a client cannot make the server read an arbitrary path.
+void Server::check_reload_dir(const std::string& dir) const {
+  namespace fs = std::filesystem;
+  const fs::path root_cfg = config_.reload_dir.empty() ? fs::path(config_.checkpoint).parent_path() : fs::path(config_.reload_dir);
+  std::error_code ec;
+  const fs::path root = fs::weakly_canonical(fs::absolute(root_cfg.empty() ? fs::path(".") : root_cfg), ec);
+  const fs::path want = fs::weakly_canonical(fs::absolute(dir), ec);
+  const auto [r, w] = std::mismatch(root.begin(), root.end(), want.begin(), want.end());
+  if (ec || r != root.end())
+    throw protocol::FieldError("reload.checkpoint_dir", "'" + dir + "' is outside the reload directory '" +
+                                                            root.string() + "' (server config reload_dir)");
+}
+
+namespace {
 
 // The request's body member for its kind (the IDL's Request field names).
 std::string section_of(wire::RequestKind kind) {
@@ -159,7 +179,12 @@ void Server::drain() {
   Scheduler* sched = scheduler();
   log_event("info", "draining", {{"queued_interactive", sched ? sched->stats().queued[0] : 0},
                                  {"queued_batch", sched ? sched->stats().queued[1] : 0}});
-  if (sched) sched->drain();
+  if (sched && !sched->drain(std::chrono::milliseconds(config_.drain_timeout_ms))) {
+    const auto left = sched->stats();
+    log_event("warn", "drain_timeout", {{"drain_timeout_ms", config_.drain_timeout_ms},
+                                        {"queued", left.queued[0] + left.queued[1]},
+                                        {"active", left.active}});
+  }
   if (transport_) transport_->stop();
   if (sched) sched->stop();
   log_event("info", "drained", {{"replies", replies_.load()}});
@@ -363,8 +388,12 @@ void Server::handle(wire::Request&& req, bool overloaded) {
       }
       case wire::REQ_RELOAD: {
         const std::string dir = req.reload().checkpoint_dir().empty() ? config_.checkpoint : req.reload().checkpoint_dir();
+        check_reload_dir(dir);
         auto keep = std::make_shared<wire::Request>(req);
-        scheduler()->reload([this, dir] { return factory_(config_, dir); },
+        // A reload only reads: the factory sees no random_init, so it can never write a checkpoint.
+        ServerConfig load_config = config_;
+        load_config.random_init.clear();
+        scheduler()->reload([this, load_config, dir] { return factory_(load_config, dir); },
                            [this, keep, t0](const std::string& error) {
                              if (!error.empty()) {
                                reply_error(*keep, t0, wire::INTERNAL, "reload.checkpoint_dir", error);
@@ -423,7 +452,9 @@ void Server::on_open(const wire::Request& req, Clock::time_point t0) {
     auto s = sessions_.find(o.resume_session_id());
     if (!s) {
       reply_error(req, t0, wire::NOT_FOUND, "open_session.resume_session_id",
-                  "no session '" + o.resume_session_id() + "' (closed or expired)");
+                  sessions_.from_earlier_boot(o.resume_session_id())
+                      ? "server restarted; open a new session ('" + o.resume_session_id() + "' was issued before it)"
+                      : "no session '" + o.resume_session_id() + "' (closed or expired)");
       return;
     }
     s->touch();

@@ -18,13 +18,19 @@ namespace insightmap::server {
 
 namespace {
 
-std::string random_suffix() {
+// `bits` random bits as hex, each draw from the OS's random source (libstdc++'s random_device reads
+// getrandom / /dev/urandom): ids nobody can predict from ids they have seen.
+std::string random_hex(int bits) {
   static std::mutex m;
-  static std::mt19937_64 rng(std::random_device{}());
+  static std::random_device dev;
   std::lock_guard<std::mutex> lock(m);
-  char buf[17];
-  std::snprintf(buf, sizeof(buf), "%016llx", static_cast<unsigned long long>(rng()));
-  return buf;
+  std::string out;
+  for (int i = 0; i < bits / 32; ++i) {
+    char buf[9];
+    std::snprintf(buf, sizeof(buf), "%08x", static_cast<unsigned>(dev()));
+    out += buf;
+  }
+  return out;
 }
 
 float yaw_of_camera(const Eigen::Isometry3f& T_world_cam) {
@@ -211,7 +217,15 @@ Clock::time_point NavSession::last_active() const {
   return last_active_;
 }
 
-SessionStore::SessionStore(const SessionConfig& config) : config_(config) { config_.validate(); }
+SessionStore::SessionStore(const SessionConfig& config) : config_(config), boot_id_(random_hex(32)) {
+  config_.validate();
+}
+
+bool SessionStore::from_earlier_boot(const std::string& id) const {
+  // "nav-<8 hex boot id>-<32 hex>"
+  if (id.size() != 4 + 8 + 1 + 32 || id.rfind("nav-", 0) != 0 || id[12] != '-') return false;
+  return id.compare(4, 8, boot_id_) != 0;
+}
 
 std::shared_ptr<NavSession> SessionStore::open(const std::string& instruction, const PinholeCamera& camera,
                                                std::size_t max_steps, int idle_timeout_ms, bool return_map) {
@@ -219,7 +233,7 @@ std::shared_ptr<NavSession> SessionStore::open(const std::string& instruction, c
   if (sessions_.size() >= config_.max_sessions)
     throw std::runtime_error("too many sessions (" + std::to_string(sessions_.size()) + "/" +
                              std::to_string(config_.max_sessions) + "); close one or wait for idle expiry");
-  const std::string id = "nav-" + std::to_string(next_++) + "-" + random_suffix();
+  const std::string id = "nav-" + boot_id_ + "-" + random_hex(128);
   auto s = std::make_shared<NavSession>(id, instruction, camera, config_, max_steps ? max_steps : config_.max_steps,
                                         idle_timeout_ms > 0 ? idle_timeout_ms : config_.idle_timeout_ms, return_map);
   sessions_[id] = s;
@@ -344,7 +358,7 @@ tasks::Context scene_request_context(const ModelRequest& r, const tasks::TaskCon
 std::shared_ptr<const SceneData> SceneStore::insert(std::shared_ptr<SceneData> scene) {
   std::lock_guard<std::mutex> lock(mutex_);
   make_room_locked();  // again: another upload may have taken the room while this one was fused
-  scene->id = "scene-" + std::to_string(next_++) + "-" + random_suffix();
+  scene->id = "scene-" + std::to_string(next_++) + "-" + random_hex(128);
   scenes_[scene->id] = {scene, std::chrono::steady_clock::now()};
   return scene;
 }

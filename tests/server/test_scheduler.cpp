@@ -190,6 +190,10 @@ TEST(Scheduler, NewerActOfASessionSupersedesTheOlder) {
   ASSERT_TRUE(c.wait_for(6));
   EXPECT_EQ(c.find("robot#5")->outcome, Outcome::superseded);
   EXPECT_EQ(c.find("robot#6")->outcome, Outcome::ok);
+  // Issue 18: the per-session bookkeeping goes with the session's last job (it grew forever).
+  for (int i = 0; i < 50; ++i) s.submit(nav_job("robot-" + std::to_string(i), 100 + i, c));
+  ASSERT_TRUE(c.wait_for(56));
+  EXPECT_EQ(s.stats().latest_only_keys, 0u);
 }
 
 TEST(Scheduler, CancelAnswersCancelledAndUnknownIsFalse) {
@@ -263,6 +267,24 @@ TEST(Scheduler, DrainFinishesWorkAndThenRefuses) {
   EXPECT_EQ(c.done.size(), 5u);
   for (auto& [k, r] : c.done) EXPECT_EQ(r.outcome, Outcome::ok) << k;
   EXPECT_EQ(s.submit(qa_job("a", 6, sc, c)).status, SubmitStatus::draining);
+}
+
+TEST(Scheduler, DrainIsBoundedByItsTimeoutAndStopAnswersTheRest) {
+  Metrics metrics;
+  SchedulerConfig cfg;
+  Scheduler s(engine(20000.0), cfg, metrics);  // 20 ms per token: these jobs take seconds
+  s.start();
+  Collector c;
+  auto sc = scene(2);
+  for (int i = 1; i <= 5; ++i) s.submit(qa_job("a", i, sc, c));
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(s.drain(std::chrono::milliseconds(100)));
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(2));
+  s.stop();
+  ASSERT_TRUE(c.wait_for(5, std::chrono::seconds(5))) << "every job is answered, none dropped";
+  int rejected = 0;
+  for (auto& [k, r] : c.done) rejected += r.outcome == Outcome::rejected ? 1 : 0;
+  EXPECT_GT(rejected, 0);
 }
 
 namespace {

@@ -16,6 +16,7 @@
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <regex>
 #include <thread>
 
 using namespace insightmap;
@@ -167,6 +168,22 @@ TEST(ServerE2E, NavigationEpisodeWithResumeAndCleanShutdown) {
     ASSERT_EQ(imr.error(), wire::OK) << imr.error_message();
     EXPECT_FALSE(imr.imagine().map_image().data().empty());
   }
+  // Session ids (issue 18): boot id + 128 random bits; an id of an earlier boot is told apart.
+  EXPECT_TRUE(std::regex_match(session, std::regex("nav-[0-9a-f]{8}-[0-9a-f]{32}"))) << session;
+  {
+    std::string before_restart = session;
+    before_restart[4] = before_restart[4] == '0' ? '1' : '0';
+    auto req = make_request(wire::REQ_OPEN_SESSION);
+    req.open_session().resume_session_id(before_restart);
+    auto r = c.call(req);
+    EXPECT_EQ(r.error(), wire::NOT_FOUND);
+    EXPECT_EQ(r.error_field(), "open_session.resume_session_id");
+    EXPECT_NE(r.error_message().find("server restarted; open a new session"), std::string::npos) << r.error_message();
+    std::string closed = session;
+    closed.back() = closed.back() == '0' ? '1' : '0';
+    req.open_session().resume_session_id(closed);
+    EXPECT_NE(c.call(req).error_message().find("closed or expired"), std::string::npos);
+  }
   auto st = c.call(make_request(wire::REQ_STATUS));
   EXPECT_EQ(st.status().health(), wire::READY);
   EXPECT_EQ(st.status().sessions(), 1u);
@@ -180,11 +197,19 @@ TEST(ServerE2E, NavigationEpisodeWithResumeAndCleanShutdown) {
   EXPECT_NE(http_get(port, "/healthz").find("READY"), std::string::npos);
 
   // Reload another checkpoint: the model changes, the session survives.
+  // Only inside the reload directory (issue 18; here the start-up checkpoint's parent, "models").
+  auto outside = make_request(wire::REQ_RELOAD);
+  for (const char* dir : {"/etc", "models/../..", "checkpoint-two"}) {
+    outside.reload().checkpoint_dir(dir);
+    auto orr = c.call(outside);
+    EXPECT_EQ(orr.error(), wire::INVALID_ARGUMENT) << dir << ": " << orr.error_message();
+    EXPECT_EQ(orr.error_field(), "reload.checkpoint_dir") << dir;
+  }
   auto reload = make_request(wire::REQ_RELOAD);
-  reload.reload().checkpoint_dir("checkpoint-two");
+  reload.reload().checkpoint_dir("models/checkpoint-two");
   auto rr = c.call(reload);
   ASSERT_EQ(rr.error(), wire::OK) << rr.error_message();
-  EXPECT_EQ(rr.status().model().checkpoint(), "checkpoint-two");
+  EXPECT_EQ(rr.status().model().checkpoint(), "models/checkpoint-two");
   EXPECT_EQ(rr.status().sessions(), 1u);
   auto after = c.call(observe_act(session, steps + 1), 30s, true);
   EXPECT_EQ(after.error(), wire::OK) << after.error_message();

@@ -2,9 +2,12 @@
 
 #include "insightmap/model/safetensors.hpp"
 
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -17,6 +20,22 @@ namespace {
 constexpr const char* kStateFile = "trainer_state.json";
 constexpr const char* kOptimFile = "optimizer.safetensors";
 
+// fsync of a file or directory: a checkpoint that reached its final name is on disk, not only in
+// the page cache, so a power cut cannot leave `latest` naming a directory of empty files.
+void sync_path(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw CheckpointError("cannot open '" + path + "' to sync it: " + std::strerror(errno));
+  const int rc = ::fsync(fd);
+  const int err = errno;
+  ::close(fd);
+  if (rc != 0) throw CheckpointError("cannot sync '" + path + "': " + std::strerror(err));
+}
+
+std::string parent_of(const std::string& path) {
+  const fs::path p = fs::path(path).parent_path();
+  return p.empty() ? "." : p.string();
+}
+
 void write_text_atomic(const std::string& path, const std::string& text) {
   const std::string tmp = path + ".tmp." + std::to_string(::getpid());
   {
@@ -26,9 +45,11 @@ void write_text_atomic(const std::string& path, const std::string& text) {
     out.flush();
     if (!out) throw CheckpointError("write failed: '" + tmp + "'");
   }
+  sync_path(tmp);
   std::error_code ec;
   fs::rename(tmp, path, ec);
   if (ec) throw CheckpointError("cannot rename '" + tmp + "' to '" + path + "': " + ec.message());
+  sync_path(parent_of(path));
 }
 }  // namespace
 
@@ -81,6 +102,9 @@ void save_checkpoint(const std::string& dir, const TrainState& state, const std:
            {"extra", state.extra},
            {"files", files}};
     write_text_atomic(tmp + "/" + kStateFile, j.dump(1) + "\n");
+    for (const auto& e : fs::directory_iterator(tmp))
+      if (e.is_regular_file()) sync_path(e.path().string());
+    sync_path(tmp);
   } catch (const std::exception& e) {
     fs::remove_all(tmp, ec);
     throw CheckpointError("checkpoint '" + dir + "': " + e.what());
@@ -93,6 +117,7 @@ void save_checkpoint(const std::string& dir, const TrainState& state, const std:
   }
   fs::rename(tmp, target, ec);
   if (ec) throw CheckpointError("cannot rename '" + tmp + "' to '" + dir + "': " + ec.message());
+  sync_path(parent_of(dir));
   fs::remove_all(old, ec);
 }
 

@@ -14,13 +14,17 @@ namespace insightmap::server {
 
 struct ServerConfig {
   std::string checkpoint = "models/insightmap-tiny";  // checkpoint directory
-  std::string random_init;       // model config JSON: write a random BAGEL-format checkpoint there first
+  std::string random_init;       // model config JSON: write a random BAGEL-format checkpoint there first (start-up only)
+  // REQ_RELOAD loads only checkpoints inside this directory ("" = the start-up checkpoint's
+  // parent), and never writes one (random_init does not apply to reloads).
+  std::string reload_dir;
   int domain = 0;                // DDS domain id
   std::string qos = "localhost"; // protocol::qos_set name
   int metrics_port = 9464;       // 127.0.0.1 only; 0 = pick a free port; -1 = off
   int endpoint_threads = 2;      // validation / image decoding / TSDF workers
   int default_deadline_ms = 30000;
   int max_deadline_ms = 120000;  // a request's deadline_ms above this is INVALID_ARGUMENT
+  int drain_timeout_ms = 10000;  // SIGTERM: queued and running work gets this long, then REJECTED
   int max_image_px = 1024;       // per side
   std::uint64_t max_requests = 0;      // bounded mode: drain and exit after this many replies (0 = no limit)
   double exit_after_idle_s = 0;        // bounded mode: drain and exit after this long without a request

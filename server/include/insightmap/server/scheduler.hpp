@@ -103,6 +103,7 @@ struct SchedulerStats {
   std::size_t max_batch = 0;
   double tokens_per_second = 0;            // model tokens per second of wall time, last 10 s
   std::uint64_t engine_generation = 0;     // bumps on every reload
+  std::size_t latest_only_keys = 0;        // sessions with a latest-only job queued or running
 };
 
 class Scheduler {
@@ -124,8 +125,9 @@ class Scheduler {
   // thread and swaps engines; the prefix cache is cleared. done("") on success, done(reason) when
   // make() threw (the old engine keeps serving).
   void reload(std::function<std::unique_ptr<Engine>()> make, std::function<void(const std::string&)> done);
-  // Stops accepting, finishes (or expires) everything queued and running, then returns.
-  void drain();
+  // Stops accepting, finishes (or expires) everything queued and running, then returns true; or
+  // returns false after `timeout` with work left (stop() then answers it REJECTED "server stopping").
+  bool drain(std::chrono::milliseconds timeout = std::chrono::milliseconds::max());
   // Stops the loop; jobs still queued or running get REJECTED ("server stopping").
   void stop();
 
@@ -159,6 +161,9 @@ class Scheduler {
   std::deque<Job> queue_[kNumPriorities];
   std::set<std::string> cancel_requests_;                     // RequestKey::str()
   std::unordered_map<std::string, std::string> newest_;       // latest_only_key -> newest key str
+  // With mutex_ held: the job (key str k) leaves the scheduler; a session's newest_ entry goes with
+  // its newest job, so the map holds only sessions with work in flight.
+  void forget_locked(const std::string& k, const std::string& latest_only_key);
   std::set<std::string> known_;                               // queued or running keys
   bool stop_ = false, draining_ = false, started_ = false;
   std::function<std::unique_ptr<Engine>()> reload_make_;

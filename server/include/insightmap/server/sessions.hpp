@@ -113,12 +113,17 @@ class SessionStore {
   std::size_t expire_idle();  // returns how many were dropped
   std::size_t size() const;
   const SessionConfig& config() const { return config_; }
+  // Session ids are "nav-<boot id>-<128 random bits>", both hex from the OS's random source: not
+  // guessable, and an id from before a restart is told apart from a closed or expired one.
+  const std::string& boot_id() const { return boot_id_; }
+  // True when `id` was issued by an earlier run of the server (another boot id).
+  bool from_earlier_boot(const std::string& id) const;
 
  private:
   SessionConfig config_;
+  std::string boot_id_;
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<NavSession>> sessions_;
-  std::uint64_t next_ = 1;
 };
 
 // Scene views as uploaded (decoded, validated).
