@@ -9,6 +9,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdint>
@@ -70,7 +71,7 @@ int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::str
   app.add_option("--max-queue", max_queue, "queued requests per priority class before REJECTED");
   app.add_option("--max-active", max_active, "sequences in prefill/decode at once");
   app.add_option("--token-budget", token_budget, "tokens per scheduler step");
-  app.add_option("--deadline-ms", deadline_ms, "default per-request deadline");
+  app.add_option("--deadline-ms", deadline_ms, "default per-request deadline (raises max_deadline_ms to it if needed)");
   app.add_flag("--no-prefix-cache", no_prefix_cache, "prefill every scene prefix per request (for comparisons)");
   app.add_option("--requests", requests, "bounded mode: drain and exit 0 after this many replies (0 = unbounded)");
   app.add_option("--exit-after-idle", exit_after_idle, "bounded mode: drain and exit 0 after S seconds without requests");
@@ -96,7 +97,11 @@ int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::str
     if (max_queue >= 0) config.scheduler.max_queue = static_cast<std::size_t>(max_queue);
     if (max_active >= 0) config.scheduler.max_active = static_cast<std::size_t>(max_active);
     if (token_budget >= 0) config.scheduler.token_budget = static_cast<std::size_t>(token_budget);
-    if (deadline_ms >= 0) config.default_deadline_ms = deadline_ms;
+    if (deadline_ms >= 0) {
+      config.default_deadline_ms = deadline_ms;
+      // The flag asks for this default: the limit a client may ask for is at least as long.
+      config.max_deadline_ms = std::max(config.max_deadline_ms, deadline_ms);
+    }
     if (no_prefix_cache) config.scheduler.prefix_cache = false;
     if (requests) config.max_requests = requests;
     if (exit_after_idle >= 0) config.exit_after_idle_s = exit_after_idle;
