@@ -28,7 +28,8 @@ NavMemory::~NavMemory() = default;
 
 void NavMemory::reset() {
   tsdf_ = std::make_unique<spatial::Tsdf>(config_.tsdf);
-  obs_.clear();
+  views_.clear();
+  current_.release();
   states_.clear();
   poses_.clear();
   trajectory_.clear();
@@ -43,7 +44,16 @@ void NavMemory::observe(const cv::Mat& rgb, const cv::Mat& depth, const spatial:
     throw std::invalid_argument("NavMemory::observe: depth must be CV_32FC1 of the rgb's size " +
                                 std::to_string(rgb.cols) + "x" + std::to_string(rgb.rows));
   tsdf_->integrate(depth, rgb, intrinsics, T_world_cam);
-  obs_.push_back(rgb.clone());
+  // The history view's pixels, made now with the corpus' resize (clone at the target size,
+  // otherwise INTER_AREA) instead of from a full frame kept for the whole session.
+  const int px = config_.view_px;
+  cv::Mat view;
+  if (rgb.cols == px && rgb.rows == px)
+    view = rgb.clone();
+  else
+    cv::resize(rgb, view, cv::Size(px, px), 0, 0, cv::INTER_AREA);
+  views_.push_back(std::move(view));
+  current_ = rgb.clone();
   states_.push_back(agent);
   poses_.push_back(T_world_cam);
 }
@@ -56,11 +66,10 @@ void NavMemory::observe_in(const spatial::Simulator& sim, const spatial::AgentSt
 
 void NavMemory::add_position(const Eigen::Vector3f& position_world) { trajectory_.push_back(position_world.head<2>()); }
 
-const cv::Mat& NavMemory::observation(int state) const {
-  if (state < 0 || state >= num_states())
-    throw std::out_of_range("NavMemory::observation(" + std::to_string(state) + ") with " +
-                            std::to_string(num_states()) + " states");
-  return obs_[static_cast<std::size_t>(state)];
+std::size_t NavMemory::image_bytes() const {
+  std::size_t n = current_.total() * current_.elemSize();
+  for (const auto& v : views_) n += v.total() * v.elemSize();
+  return n;
 }
 
 const spatial::Tsdf& NavMemory::tsdf() const { return *tsdf_; }
@@ -70,15 +79,10 @@ std::vector<LabelledView> NavMemory::history() const {
   const HistorySelection sel = sample_history(current_state(), config_.history);
   std::vector<LabelledView> views;
   views.reserve(sel.states.size());
-  const int px = config_.view_px;
   for (std::size_t h = 0; h < sel.states.size(); ++h) {
     const auto s = static_cast<std::size_t>(sel.states[h]);
     LabelledView v;
-    // Same resize as the corpus (clone at the target size, otherwise INTER_AREA).
-    if (obs_[s].cols == px && obs_[s].rows == px)
-      v.rgb = obs_[s].clone();
-    else
-      cv::resize(obs_[s], v.rgb, cv::Size(px, px), 0, 0, cv::INTER_AREA);
+    v.rgb = views_[s].clone();
     v.label = sel.labels[h];
     v.position_world = states_[s].position;
     v.yaw = states_[s].yaw;
@@ -103,7 +107,7 @@ NavigationInput NavMemory::input(const std::string& instruction) const {
   NavigationInput in;
   in.instruction = instruction;
   in.history = history();
-  in.current = obs_.back().clone();
+  in.current = current_.clone();
   in.map = render_map(map_spec(in.history, config_.map_variant));
   return in;
 }

@@ -105,6 +105,11 @@ TEST(NavMemory, ClosedLoopReproducesCorpusReplay) {
     }
     EXPECT_TRUE(same_pixels(mem.render_map(spec).rgb, corpus[t].target_map)) << "m_{t+1} differs at step " << t;
   }
+  // Issue 18: past frames are held at the history view size, only the current one at full size.
+  const auto& cam = bs.sim->intrinsics();
+  const std::size_t px = static_cast<std::size_t>(cfg.nav.view_px);
+  EXPECT_EQ(mem.image_bytes(), static_cast<std::size_t>(cam.width * cam.height * 3) +
+                                   static_cast<std::size_t>(mem.num_states()) * px * px * 3);
 }
 
 TEST(NavMemory, RejectsUseBeforeObservationAndBadImages) {

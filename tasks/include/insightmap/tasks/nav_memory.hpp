@@ -79,8 +79,11 @@ class NavMemory {
   const std::vector<Eigen::Vector2f>& trajectory_xy() const { return trajectory_; }
   const std::vector<spatial::AgentState>& states() const { return states_; }
   const std::vector<Eigen::Isometry3f>& poses() const { return poses_; }
-  const cv::Mat& observation(int state) const;  // throws std::out_of_range
   const spatial::Tsdf& tsdf() const;
+  // Bytes of image data the memory holds: every past state only at the history view size
+  // (view_px², what H_t can show), the current frame at full size (o_t), so a long session does
+  // not keep every full-resolution frame.
+  std::size_t image_bytes() const;
 
   // H_t at the current state (see the top of this file). Throws std::logic_error before the first
   // observe().
@@ -97,7 +100,8 @@ class NavMemory {
  private:
   NavMemoryConfig config_;
   std::unique_ptr<spatial::Tsdf> tsdf_;
-  std::vector<cv::Mat> obs_;
+  std::vector<cv::Mat> views_;  // each state's frame at view_px (the history view's pixels)
+  cv::Mat current_;             // the latest frame at full size
   std::vector<spatial::AgentState> states_;
   std::vector<Eigen::Isometry3f> poses_;
   std::vector<Eigen::Vector2f> trajectory_;
