@@ -186,7 +186,7 @@ std::shared_ptr<const NavSnapshot> NavSession::snapshot() const {
     }
     s->history.push_back(v);
   }
-  s->current_rgb = memory_->observation(memory_->current_state()).clone();
+  s->current_rgb = memory_->current_frame().clone();
   s->map_rgb = map_rgb_.clone();
   s->T_world_cam = last_T_world_cam_;
   return s;

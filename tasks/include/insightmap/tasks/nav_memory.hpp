@@ -80,6 +80,8 @@ class NavMemory {
   const std::vector<spatial::AgentState>& states() const { return states_; }
   const std::vector<Eigen::Isometry3f>& poses() const { return poses_; }
   const spatial::Tsdf& tsdf() const;
+  // The latest observed frame at full size (o_t; empty before the first observe()).
+  const cv::Mat& current_frame() const { return current_; }
   // Bytes of image data the memory holds: every past state only at the history view size
   // (view_px², what H_t can show), the current frame at full size (o_t), so a long session does
   // not keep every full-resolution frame.
