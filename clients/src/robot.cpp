@@ -164,7 +164,6 @@ eval::NavDecision RemoteNavPolicy::act(const eval::NavStepInput& in) {
       } catch (const ServerError& e) {
         if (e.code != wire::NOT_FOUND) throw;
         session_ = client_.open_session(instruction_, intrinsics_, {}).session_id();
-        ++new_sessions_;
       }
     }
   }

@@ -10,8 +10,8 @@ namespace insightmap::model {
 
 namespace {
 
-const std::regex kLlmLayer(R"(^language_model\.model\.layers\.(\d+)\.(.+)$)");
-const std::regex kVitLayer(R"(^vit_model\.vision_model\.encoder\.layers\.(\d+)\.(.+)$)");
+// (layer-list prefix)(layer index).(rest of the name), for the decoder and the ViT.
+const std::regex kLayer(R"(^(language_model\.model\.layers\.|vit_model\.vision_model\.encoder\.layers\.)(\d+)\.(.+)$)");
 
 bool residual_output(const std::string& rest, bool vit) {
   if (vit) return rest.rfind("self_attn.out_proj.", 0) == 0 || rest.rfind("mlp.fc2.", 0) == 0;
@@ -39,16 +39,15 @@ Bagel grow_depth(const Bagel& src, int llm_layers, int vit_layers) {
     std::string name = info.name;
     bool zero = false;
     std::smatch m;
-    const bool vit = std::regex_match(info.name, m, kVitLayer);
-    if (vit || std::regex_match(info.name, m, kLlmLayer)) {
-      const int i = std::stoi(m[1].str());
+    if (std::regex_match(info.name, m, kLayer)) {
+      const bool vit = m[1].str().rfind("vit_model", 0) == 0;
+      const int i = std::stoi(m[2].str());
       const int old_n = vit ? src.cfg.vit.num_hidden_layers : src.cfg.llm.num_hidden_layers;
       const int new_n = vit ? vit_layers : llm_layers;
       const int j = static_cast<int>(static_cast<long long>(i) * old_n / new_n);
       const bool first_copy = i == 0 || static_cast<int>(static_cast<long long>(i - 1) * old_n / new_n) != j;
-      zero = !first_copy && residual_output(m[2].str(), vit);
-      name = (vit ? "vit_model.vision_model.encoder.layers." : "language_model.model.layers.") + std::to_string(j) +
-             "." + m[2].str();
+      zero = !first_copy && residual_output(m[3].str(), vit);
+      name = m[1].str() + std::to_string(j) + "." + m[3].str();
     }
     const ParamId s = src.params.at(name);
     if (src.params.info(s).shape != info.shape)

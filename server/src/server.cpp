@@ -26,23 +26,19 @@ void check_text(const std::string& text, const std::string& field, bool required
     throw protocol::FieldError(field, "contains a special-token spelling \"<|\"");
 }
 
-}  // namespace
-
 // REQ_RELOAD's directory must lie inside the configured reload directory (symbolic links and ".."
 // resolved first), so a client cannot make the server read an arbitrary path.
-void Server::check_reload_dir(const std::string& dir) const {
+void check_reload_dir(const ServerConfig& config, const std::string& dir) {
   namespace fs = std::filesystem;
-  const fs::path root_cfg = config_.reload_dir.empty() ? fs::path(config_.checkpoint).parent_path() : fs::path(config_.reload_dir);
-  std::error_code ec;
-  const fs::path root = fs::weakly_canonical(fs::absolute(root_cfg.empty() ? fs::path(".") : root_cfg), ec);
-  const fs::path want = fs::weakly_canonical(fs::absolute(dir), ec);
+  const fs::path root_cfg = config.reload_dir.empty() ? fs::path(config.checkpoint).parent_path() : fs::path(config.reload_dir);
+  std::error_code root_ec, want_ec;
+  const fs::path root = fs::weakly_canonical(fs::absolute(root_cfg.empty() ? fs::path(".") : root_cfg), root_ec);
+  const fs::path want = fs::weakly_canonical(fs::absolute(dir), want_ec);
   const auto [r, w] = std::mismatch(root.begin(), root.end(), want.begin(), want.end());
-  if (ec || r != root.end())
+  if (root_ec || want_ec || r != root.end())
     throw protocol::FieldError("reload.checkpoint_dir", "'" + dir + "' is outside the reload directory '" +
                                                             root.string() + "' (server config reload_dir)");
 }
-
-namespace {
 
 // The request's body member for its kind (the IDL's Request field names).
 std::string section_of(wire::RequestKind kind) {
@@ -195,6 +191,9 @@ void Server::tick() {
   if (n) log_event("info", "sessions_expired", {{"count", n}});
   metrics_.set("insightmap_sessions", "", static_cast<double>(sessions_.size()));
   metrics_.set("insightmap_scenes", "", static_cast<double>(scenes_.size()));
+  metrics_.set("insightmap_scenes_evicted_total", "", static_cast<double>(scenes_.evicted()));
+  if (transport_)
+    metrics_.set("insightmap_replies_dropped_total", "", static_cast<double>(transport_->replies_dropped()));
   metrics_.set("insightmap_health", "", static_cast<double>(health_.load()));
 }
 
@@ -220,7 +219,6 @@ void Server::reply(wire::Reply& r, const wire::Request& req, Clock::time_point r
   r.kind(req.kind());
   r.timings().total_ms(static_cast<float>(ms_since(received)));
   transport_->send(r);
-  metrics_.set("insightmap_replies_dropped_total", "", static_cast<double>(transport_->replies_dropped()));
   ++replies_;
   if (req.kind() != wire::REQ_STATUS && req.kind() != wire::REQ_HANDSHAKE) ++counted_replies_;
   metrics_.observe("insightmap_stage_seconds", "stage=\"total\"", ms_since(received) / 1e3);
@@ -388,7 +386,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
       }
       case wire::REQ_RELOAD: {
         const std::string dir = req.reload().checkpoint_dir().empty() ? config_.checkpoint : req.reload().checkpoint_dir();
-        check_reload_dir(dir);
+        check_reload_dir(config_, dir);
         auto keep = std::make_shared<wire::Request>(req);
         // A reload only reads: the factory sees no random_init, so it can never write a checkpoint.
         ServerConfig load_config = config_;
@@ -568,7 +566,6 @@ void Server::on_upload(const wire::Request& req, Clock::time_point t0) {
     return;
   }
   metrics_.set("insightmap_scenes", "", static_cast<double>(scenes_.size()));
-  metrics_.set("insightmap_scenes_evicted_total", "", static_cast<double>(scenes_.evicted()));
   log_event("info", "scene_added", {{"scene", scene->id}, {"views", scene->views.size()}, {"input_views", scene->input_views}});
   wire::Reply r;
   r.scene().scene_id(scene->id);

@@ -275,10 +275,7 @@ SceneStore::SceneStore(const SceneConfig& config) : config_(config) { config_.va
 
 std::shared_ptr<const SceneData> SceneStore::add(std::vector<SceneViewInput> views) {
   if (views.empty()) throw std::invalid_argument("upload_scene.views: no views and no scene_name");
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    make_room_locked();  // before any fusion work: a full store answers at once
-  }
+  ensure_room();
   std::vector<data::SceneFrame> frames(views.size());
   for (std::size_t i = 0; i < views.size(); ++i) {
     frames[i].rgb = views[i].rgb;
@@ -328,10 +325,7 @@ std::vector<data::SceneFrame> render_named_scene(const std::string& name, const 
 #endif
 
 std::shared_ptr<const SceneData> SceneStore::add_named(const std::string& name) {
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    make_room_locked();
-  }
+  ensure_room();
 #ifdef INSIGHTMAP_SERVER_HAVE_SIM
   float floor_z = 0.0f;
   const std::vector<data::SceneFrame> frames = render_named_scene(name, config_.statics(), &floor_z);
@@ -361,6 +355,11 @@ std::shared_ptr<const SceneData> SceneStore::insert(std::shared_ptr<SceneData> s
   scene->id = "scene-" + std::to_string(next_++) + "-" + random_hex(128);
   scenes_[scene->id] = {scene, std::chrono::steady_clock::now()};
   return scene;
+}
+
+void SceneStore::ensure_room() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  make_room_locked();
 }
 
 void SceneStore::make_room_locked() {

@@ -11,21 +11,18 @@ using namespace insightmap;
 
 TEST(Transport, ReplyQueueIsBoundedPerClassAndCountsDrops) {
   server::DdsTransport t(protocol::qos_set("localhost"), 136, [](wire::Request&&, bool) {}, 1, 16, 8);
-  for (std::uint32_t i = 0; i < 10; ++i) {
-    wire::Reply r;
-    r.kind(wire::REQ_QA);
-    r.client_id("batch");
-    r.seq(i);
-    t.send(r);
-  }
+  const auto send = [&](wire::RequestKind kind, const std::string& client, std::uint32_t count) {
+    for (std::uint32_t i = 0; i < count; ++i) {
+      wire::Reply r;
+      r.kind(kind);
+      r.client_id(client);
+      r.seq(i);
+      t.send(r);
+    }
+  };
+  send(wire::REQ_QA, "batch", 10);
   EXPECT_EQ(t.replies_dropped(), 2u);
-  for (std::uint32_t i = 0; i < 8; ++i) {  // robot replies have their own bound
-    wire::Reply r;
-    r.kind(wire::REQ_OBSERVE_ACT);
-    r.client_id("robot");
-    r.seq(i);
-    t.send(r);
-  }
+  send(wire::REQ_OBSERVE_ACT, "robot", 8);  // robot replies have their own bound
   EXPECT_EQ(t.replies_dropped(), 2u);
   t.start();
   t.stop();  // writes what is queued (no reader matched: nothing waits for acknowledgements)

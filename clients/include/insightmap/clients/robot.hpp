@@ -57,15 +57,12 @@ class RemoteNavPolicy : public eval::NavPolicy {
   void end_episode();  // closes the session (errors ignored: the episode is over)
   const std::vector<StepSample>& samples() const { return samples_; }
   const std::string& session_id() const { return session_; }
-  // Sessions opened anew mid-episode because the server had restarted (resume got NOT_FOUND).
-  int new_sessions() const { return new_sessions_; }
 
  private:
   wire::Reply step_once(const wire::RgbdFrame& frame, std::uint32_t step, StepSample& s);
   Client& client_;
   RobotConfig config_;
   std::string session_, instruction_;
-  int new_sessions_ = 0;
   wire::CameraIntrinsics intrinsics_;
   std::mt19937_64 noise_rng_;
   Eigen::Vector3f drift_ = Eigen::Vector3f::Zero();

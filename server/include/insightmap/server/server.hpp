@@ -59,8 +59,6 @@ class Server {
   void on_status(const wire::Request& req, Clock::time_point t0);
   void submit(const wire::Request& req, Clock::time_point t0, Job job, double decode_ms, double memory_ms);
   wire::ModelInfo model_info() const;
-  // Throws protocol::FieldError("reload.checkpoint_dir") when `dir` is outside config_.reload_dir.
-  void check_reload_dir(const std::string& dir) const;
   // The scheduler once start() has published it (null while LOADING). Endpoint threads read it
   // only through this acquire load: start() builds the scheduler in scheduler_owner_ and then
   // stores the pointer with release, so a non-null value points at a fully started scheduler.

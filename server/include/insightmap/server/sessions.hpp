@@ -184,9 +184,12 @@ class SceneStore {
   };
   std::shared_ptr<const SceneData> build(const std::vector<data::SceneFrame>& frames, float floor_z);
   std::shared_ptr<const SceneData> insert(std::shared_ptr<SceneData> scene);
-  // With mutex_ held: true when a scene fits (evicting one if needed); throws std::runtime_error
+  // With mutex_ held: returns when a scene fits (evicting one if needed); throws std::runtime_error
   // (the server answers REJECTED) when the store is full of scenes in use or recently used.
   void make_room_locked();
+  // The same, taking the lock: called before any fusion or rendering work, so a full store of
+  // scenes in use answers at once.
+  void ensure_room();
   SceneConfig config_;
   mutable std::mutex mutex_;
   mutable std::map<std::string, Entry> scenes_;
