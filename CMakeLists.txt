@@ -51,6 +51,7 @@ if(INSIGHTMAP_BUILD_TESTS)
 endif()
 
 # Modules, in dependency order (arrows in docs/architecture.md).
+add_subdirectory(foundation)
 add_subdirectory(protocol)
 add_subdirectory(model)
 add_subdirectory(spatial)

@@ -51,7 +51,7 @@ function(insightmap_add_binary name)
   target_link_libraries(${name} PRIVATE insightmap_flags ${ARG_DEPS})
 endfunction()
 
-# insightmap_add_test(<name> SOURCES t.cpp DEPS <targets...> LABELS unit|integration|slow
+# insightmap_add_test(<name> SOURCES t.cpp DEPS <targets...> LABELS unit|integration|slow [fault]
 #                     [ARGS ...] [TIMEOUT s] [ENVIRONMENT k=v ...])
 # A GoogleTest executable build/bin/tests/<name>, registered as one ctest.
 # Data shipped with the tests is reachable through INSIGHTMAP_TEST_DATA (tests/data) and
@@ -62,8 +62,8 @@ function(insightmap_add_test name)
     message(FATAL_ERROR "test ${name}: LABELS is required (unit, integration or slow)")
   endif()
   foreach(label IN LISTS ARG_LABELS)
-    if(NOT label MATCHES "^(unit|integration|slow)$")
-      message(FATAL_ERROR "test ${name}: unknown label '${label}'; known: unit, integration, slow")
+    if(NOT label MATCHES "^(unit|integration|slow|fault)$")
+      message(FATAL_ERROR "test ${name}: unknown label '${label}'; known: unit, integration, slow, fault")
     endif()
   endforeach()
   add_executable(${name} ${ARG_SOURCES})

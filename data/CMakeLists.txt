@@ -15,5 +15,5 @@ insightmap_add_library(data
     src/public_formats.cpp
   DEPS insightmap::tasks insightmap::spatial insightmap_fusion Eigen3::Eigen opencv_core opencv_imgproc
        opencv_imgcodecs nlohmann_json::nlohmann_json
-  PRIVATE_DEPS ZLIB::ZLIB Threads::Threads)
+  PRIVATE_DEPS ZLIB::ZLIB insightmap::foundation)
 insightmap_add_binary(insightmap-data SOURCES tools/insightmap_data.cpp DEPS insightmap::data CLI11::CLI11)

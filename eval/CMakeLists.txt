@@ -29,7 +29,7 @@ insightmap_add_library(eval_harness
     src/ablation.cpp
   DEPS insightmap::eval insightmap::data insightmap::tasks insightmap::spatial insightmap::model
        opencv_core opencv_imgproc opencv_imgcodecs nlohmann_json::nlohmann_json
-  PRIVATE_DEPS OpenMP::OpenMP_CXX Threads::Threads)
+  PRIVATE_DEPS OpenMP::OpenMP_CXX insightmap::foundation)
 
 insightmap_add_binary(insightmap-eval SOURCES tools/eval_cli.cpp DEPS insightmap::eval_harness CLI11::CLI11)
 insightmap_add_binary(insightmap-ablate SOURCES tools/ablate_cli.cpp DEPS insightmap::eval_harness CLI11::CLI11)

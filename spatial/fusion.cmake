@@ -8,7 +8,7 @@ insightmap_add_library(fusion
     ${CMAKE_CURRENT_SOURCE_DIR}/src/map_render.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/pose_graph.cpp
   DEPS Eigen3::Eigen opencv_core opencv_imgproc opencv_imgcodecs nlohmann_json::nlohmann_json
-       CHOLMOD::CHOLMOD Threads::Threads)
+       CHOLMOD::CHOLMOD insightmap::foundation)
 
 # The CLI (not the library) also links the simulator library for its mesh PLY writer (ply.hpp).
 insightmap_add_binary(insightmap-fuse SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/tools/fuse_cli.cpp

@@ -17,7 +17,7 @@ insightmap_add_library(spatial
     ${CMAKE_CURRENT_SOURCE_DIR}/src/episode.cpp
     ${CMAKE_CURRENT_SOURCE_DIR}/src/view_selection.cpp
   DEPS Eigen3::Eigen embree opencv_core opencv_imgproc opencv_imgcodecs nlohmann_json::nlohmann_json
-       Threads::Threads
+       insightmap::foundation
   PRIVATE_DEPS ZLIB::ZLIB)
 
 insightmap_add_binary(insightmap-scene

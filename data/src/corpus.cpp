@@ -2,6 +2,7 @@
 #include "insightmap/data/corpus.hpp"
 
 #include "insightmap/data/shard.hpp"
+#include "insightmap/foundation/parallel.hpp"
 #include "insightmap/spatial/procedural.hpp"
 
 #include <atomic>
@@ -11,9 +12,7 @@
 #include <exception>
 #include <filesystem>
 #include <fstream>
-#include <mutex>
 #include <stdexcept>
-#include <thread>
 
 namespace insightmap::data {
 
@@ -282,45 +281,34 @@ BuildReport build_corpus(const CorpusConfig& config, const std::string& out_dir,
   const std::vector<SceneQuota> quotas = plan_quotas(config);
   std::vector<ShardSummary> summaries(quotas.size());
   std::vector<TaskCounts> counts(quotas.size());
-  std::atomic<std::size_t> next{0}, done{0};
+  std::atomic<std::size_t> done{0};
+  // A scene failed: the others stop at their next example with Stopped, which is dropped (the
+  // failing scene's own exception is the one parallel_for rethrows).
+  struct Stopped {};
   std::atomic<bool> stop{false};
-  std::exception_ptr error;
-  std::mutex error_mu;
-  std::atomic<int> finished{0};
-  auto worker = [&] {
-    struct Done {
-      std::atomic<int>& n;
-      ~Done() { n.fetch_add(1); }
-    } guard{finished};
-    for (;;) {
-      const std::size_t i = next.fetch_add(1);
-      if (i >= quotas.size() || stop.load()) return;
-      if (quotas[i].total() == 0) continue;  // more scenes than examples: no empty shards
-      try {
-        ShardSummary& sum = summaries[i];
-        sum.file = shard_name(quotas[i].scene_seed);
-        ShardWriter w((fs::path(out_dir) / sum.file).string(), ShardWriterOptions{config.png_compression});
-        counts[i] = generate_scene(
-            quotas[i], config,
-            [&](Example&& ex) {
-              if (stop.load()) throw std::runtime_error("stopped");
-              sum.task_index.push_back(task_code(ex.task));
-              w.append(ex);
-            },
-            [&] { done.fetch_add(1); });
-        w.finish();
-        sum.count = w.count();
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(error_mu);
-        if (!error) error = std::current_exception();
-        stop.store(true);
-        return;
-      }
+  auto build_scene = [&](std::size_t i, int) {
+    if (quotas[i].total() == 0) return;  // more scenes than examples: no empty shards
+    try {
+      ShardSummary& sum = summaries[i];
+      sum.file = shard_name(quotas[i].scene_seed);
+      ShardWriter w((fs::path(out_dir) / sum.file).string(), ShardWriterOptions{config.png_compression});
+      counts[i] = generate_scene(
+          quotas[i], config,
+          [&](Example&& ex) {
+            if (stop.load()) throw Stopped{};
+            sum.task_index.push_back(task_code(ex.task));
+            w.append(ex);
+          },
+          [&] { done.fetch_add(1); });
+      w.finish();
+      sum.count = w.count();
+    } catch (const Stopped&) {
+      return;
+    } catch (...) {
+      stop.store(true);
+      throw;
     }
   };
-  const int nthreads = std::min<int>(config.workers, static_cast<int>(quotas.size()));
-  std::vector<std::thread> threads;
-  for (int t = 0; t < nthreads; ++t) threads.emplace_back(worker);
   // Progress on the caller's thread; workers only bump a counter.
   const std::size_t total = config.examples;
   auto report = [&](bool final) {
@@ -335,13 +323,14 @@ BuildReport build_corpus(const CorpusConfig& config, const std::string& out_dir,
          << (rate > 0 ? duration_text(static_cast<double>(total - std::min(d, total)) / rate) : std::string("?"))
          << "   " << (final ? "\n" : "") << std::flush;
   };
-  while (finished.load() < nthreads) {
-    for (int k = 0; k < 10 && finished.load() < nthreads; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    report(false);
+  try {
+    foundation::parallel_for_polling(config.workers, quotas.size(), build_scene, [&] { report(false); },
+                                     std::chrono::milliseconds(500));
+  } catch (...) {
+    report(true);
+    throw;
   }
-  for (auto& t : threads) t.join();
   report(true);
-  if (error) std::rethrow_exception(error);
   BuildReport rep;
   rep.counts = {{"nav", 0}, {"qa", 0}, {"sqa", 0}, {"ground", 0}};
   for (const auto& c : counts)

@@ -6,6 +6,7 @@
 #include "harness_internal.hpp"
 
 #include "insightmap/data/example.hpp"
+#include "insightmap/foundation/parallel.hpp"
 #include "insightmap/spatial/procedural.hpp"
 #include "insightmap/tasks/grounding.hpp"
 #include "insightmap/tasks/nav_agent.hpp"
@@ -16,7 +17,6 @@
 #include <chrono>
 #include <exception>
 #include <mutex>
-#include <thread>
 
 namespace insightmap::eval {
 
@@ -24,34 +24,15 @@ namespace {
 
 int share(int total, int parts, int i) { return total / parts + (i < total % parts ? 1 : 0); }
 
-// Runs fn(i) for i in [0, n) on `threads` workers; rethrows the first exception.
+// Runs fn(i) for i in [0, n) on `threads` workers (foundation::parallel_for: the first exception
+// reaches the caller). With several workers each runs its model single-threaded: the parallelism is
+// across scenes.
 void parallel_for(int n, int threads, const std::function<void(int)>& fn) {
-  std::atomic<int> next{0};
-  std::exception_ptr err;
-  std::mutex mu;
-  auto worker = [&] {
-    if (threads > 1) omp_set_num_threads(1);  // parallelism is across scenes
-    for (;;) {
-      const int i = next.fetch_add(1);
-      if (i >= n) return;
-      try {
-        fn(i);
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mu);
-        if (!err) err = std::current_exception();
-        next.store(n);
-      }
-    }
-  };
-  const int k = std::max(1, std::min(threads, n));
-  if (k == 1) {
-    worker();
-  } else {
-    std::vector<std::thread> ts;
-    for (int t = 0; t < k; ++t) ts.emplace_back(worker);
-    for (auto& t : ts) t.join();
-  }
-  if (err) std::rethrow_exception(err);
+  const bool across = std::min(threads, n) > 1;
+  foundation::parallel_for(threads, static_cast<std::size_t>(std::max(0, n)), [&](std::size_t i, int) {
+    if (across) omp_set_num_threads(1);
+    fn(static_cast<int>(i));
+  });
 }
 
 bool has(const std::vector<std::string>& v, const std::string& s) { return std::find(v.begin(), v.end(), s) != v.end(); }

@@ -1,5 +1,6 @@
 #include "insightmap/model/bagel.hpp"
 
+#include "insightmap/model/manifest.hpp"
 #include "insightmap/model/sincos.hpp"
 
 #include <cmath>
@@ -77,6 +78,13 @@ void Bagel::load_weights(const std::string& path) {
 }
 
 Bagel Bagel::load(const std::string& dir) {
+  // A trained checkpoint's files must match its manifest before anything is read (insightmapd's
+  // start-up and REQ_RELOAD, training init, evaluation); a served checkpoint ships no optimiser.
+  try {
+    verify_manifest(dir, {"optimizer.safetensors"});
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error("checkpoint '" + dir + "': " + e.what());
+  }
   Bagel m(BagelConfig::load((fs::path(dir) / "config.json").string()));
   m.load_weights((fs::path(dir) / "model.safetensors").string());
   return m;

@@ -1,14 +1,14 @@
 #include "insightmap/spatial/renderer.hpp"
 
+#include "insightmap/foundation/parallel.hpp"
+
 #include <embree3/rtcore.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
 #include <string>
-#include <thread>
 
 namespace insightmap::spatial {
 
@@ -204,7 +204,6 @@ std::vector<RgbdFrame> Renderer::render(const std::vector<Eigen::Isometry3f>& po
   constexpr int kTileRows = 8;  // a multiple of the 4-row packets
   const int tiles_per_frame = (k.height + kTileRows - 1) / kTileRows;
   const long total_tiles = static_cast<long>(tiles_per_frame) * static_cast<long>(poses.size());
-  std::atomic<long> next{0};
   const Scene& scene = caster_.scene();
   RTCScene rs = as_scene(caster_.rtc_scene());
   const Eigen::Vector3f sky = Eigen::Vector3f(0.3f, 0.5f, 0.8f).normalized();
@@ -245,7 +244,7 @@ std::vector<RgbdFrame> Renderer::render(const std::vector<Eigen::Isometry3f>& po
 
   // Each tile owns distinct rows of one frame: no two threads write the same memory. Rays go to
   // Embree as coherent 4x4 packets (rtcIntersect16).
-  auto worker = [&]() {
+  auto render_tile = [&](std::size_t tile, int) {
     RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
@@ -253,59 +252,49 @@ std::vector<RgbdFrame> Renderer::render(const std::vector<Eigen::Isometry3f>& po
     alignas(64) int valid[16];
     Eigen::Vector3f dirs[16];
     float inv_lens[16];
-    for (long t = next.fetch_add(1); t < total_tiles; t = next.fetch_add(1)) {
-      const int f = static_cast<int>(t / tiles_per_frame);
-      const int r0 = static_cast<int>(t % tiles_per_frame) * kTileRows;
-      const int r1 = std::min(k.height, r0 + kTileRows);
-      RgbdFrame& fr = frames[static_cast<std::size_t>(f)];
-      const Eigen::Matrix3f R = poses[static_cast<std::size_t>(f)].linear();
-      const Eigen::Vector3f o = poses[static_cast<std::size_t>(f)].translation();
-      for (int rb = r0; rb < r1; rb += 4) {
-        for (int cb = 0; cb < k.width; cb += 4) {
-          for (int i = 0; i < 16; ++i) {
-            const int row = rb + i / 4, col = cb + i % 4;
-            valid[i] = (row < r1 && col < k.width) ? -1 : 0;
-            const std::size_t pix = valid[i] ? static_cast<std::size_t>(row) * k.width + col : 0;
-            inv_lens[i] = inv_len_cam[pix];
-            dirs[i] = R * dir_cam[pix];
-            rh.ray.org_x[i] = o.x();
-            rh.ray.org_y[i] = o.y();
-            rh.ray.org_z[i] = o.z();
-            rh.ray.dir_x[i] = dirs[i].x();
-            rh.ray.dir_y[i] = dirs[i].y();
-            rh.ray.dir_z[i] = dirs[i].z();
-            rh.ray.tnear[i] = config_.near_m;
-            rh.ray.tfar[i] = config_.far_m;
-            rh.ray.time[i] = 0.0f;
-            rh.ray.mask[i] = 0xFFFFFFFFu;
-            rh.ray.id[i] = static_cast<unsigned>(i);
-            rh.ray.flags[i] = 0;
-            rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
-            rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
-          }
-          rtcIntersect16(valid, rs, &ctx, &rh);
-          for (int i = 0; i < 16; ++i) {
-            if (!valid[i]) continue;
-            write_pixel(fr, rb + i / 4, cb + i % 4, dirs[i], inv_lens[i], rh.ray.tfar[i], rh.hit.geomID[i],
-                        rh.hit.primID[i], rh.hit.u[i], rh.hit.v[i],
-                        Eigen::Vector3f(rh.hit.Ng_x[i], rh.hit.Ng_y[i], rh.hit.Ng_z[i]));
-          }
+    const long t = static_cast<long>(tile);
+    const int f = static_cast<int>(t / tiles_per_frame);
+    const int r0 = static_cast<int>(t % tiles_per_frame) * kTileRows;
+    const int r1 = std::min(k.height, r0 + kTileRows);
+    RgbdFrame& fr = frames[static_cast<std::size_t>(f)];
+    const Eigen::Matrix3f R = poses[static_cast<std::size_t>(f)].linear();
+    const Eigen::Vector3f o = poses[static_cast<std::size_t>(f)].translation();
+    for (int rb = r0; rb < r1; rb += 4) {
+      for (int cb = 0; cb < k.width; cb += 4) {
+        for (int i = 0; i < 16; ++i) {
+          const int row = rb + i / 4, col = cb + i % 4;
+          valid[i] = (row < r1 && col < k.width) ? -1 : 0;
+          const std::size_t pix = valid[i] ? static_cast<std::size_t>(row) * k.width + col : 0;
+          inv_lens[i] = inv_len_cam[pix];
+          dirs[i] = R * dir_cam[pix];
+          rh.ray.org_x[i] = o.x();
+          rh.ray.org_y[i] = o.y();
+          rh.ray.org_z[i] = o.z();
+          rh.ray.dir_x[i] = dirs[i].x();
+          rh.ray.dir_y[i] = dirs[i].y();
+          rh.ray.dir_z[i] = dirs[i].z();
+          rh.ray.tnear[i] = config_.near_m;
+          rh.ray.tfar[i] = config_.far_m;
+          rh.ray.time[i] = 0.0f;
+          rh.ray.mask[i] = 0xFFFFFFFFu;
+          rh.ray.id[i] = static_cast<unsigned>(i);
+          rh.ray.flags[i] = 0;
+          rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+          rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+        }
+        rtcIntersect16(valid, rs, &ctx, &rh);
+        for (int i = 0; i < 16; ++i) {
+          if (!valid[i]) continue;
+          write_pixel(fr, rb + i / 4, cb + i % 4, dirs[i], inv_lens[i], rh.ray.tfar[i], rh.hit.geomID[i],
+                      rh.hit.primID[i], rh.hit.u[i], rh.hit.v[i],
+                      Eigen::Vector3f(rh.hit.Ng_x[i], rh.hit.Ng_y[i], rh.hit.Ng_z[i]));
         }
       }
     }
   };
 
-  int nthreads = config_.threads > 0 ? config_.threads : static_cast<int>(std::thread::hardware_concurrency());
-  nthreads = std::max(1, std::min<int>(nthreads, static_cast<int>(total_tiles)));
-  if (nthreads == 1) {
-    worker();
-  } else {
-    std::vector<std::thread> pool;
-    pool.reserve(nthreads - 1);
-    for (int i = 0; i + 1 < nthreads; ++i) pool.emplace_back(worker);
-    worker();
-    for (auto& th : pool) th.join();
-  }
+  foundation::parallel_for(foundation::resolve_threads(config_.threads), static_cast<std::size_t>(total_tiles),
+                           render_tile);
   return frames;
 }
 

@@ -2,13 +2,13 @@
 // integration (tsdf.cpp) and surface extraction (tsdf_mesh.cpp).
 #pragma once
 
+#include "insightmap/foundation/parallel.hpp"
 #include "insightmap/spatial/tsdf.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <memory>
-#include <thread>
 #include <unordered_map>
 #include <vector>
 
@@ -86,29 +86,13 @@ class VoxelLookup {
   bool cached_valid_ = false;
 };
 
-inline int resolve_threads(int requested) {
-  if (requested > 0) return requested;
-  const unsigned hw = std::thread::hardware_concurrency();
-  return hw == 0 ? 1 : static_cast<int>(hw);
-}
+using foundation::resolve_threads;
 
-// Runs f(begin, end, thread) over [0, n) cut into `threads` contiguous chunks. Chunks are fixed by
-// (n, threads) alone, so results merged in thread order are deterministic.
+// Runs f(begin, end, chunk) over [0, n) cut into at most `threads` contiguous chunks of >= 64 items
+// (foundation::parallel_chunks: deterministic chunks, a worker's exception reaches the caller).
 template <class F>
 void parallel_chunks(int threads, std::size_t n, F&& f) {
-  const std::size_t t = std::max<std::size_t>(
-      1, std::min<std::size_t>(static_cast<std::size_t>(threads), (n + 63) / 64));
-  if (t == 1) {
-    f(std::size_t{0}, n, 0);
-    return;
-  }
-  std::vector<std::thread> pool;
-  pool.reserve(t - 1);
-  for (std::size_t i = 1; i < t; ++i) {
-    pool.emplace_back([&f, i, t, n] { f(n * i / t, n * (i + 1) / t, static_cast<int>(i)); });
-  }
-  f(std::size_t{0}, n / t, 0);
-  for (auto& th : pool) th.join();
+  foundation::parallel_chunks(threads, n, 64, f);
 }
 
 // Calls cb(point_world, rgb, voxel_a, voxel_b, axis) for every zero crossing between an observed

@@ -1,12 +1,12 @@
 #include "insightmap/spatial/view_selection.hpp"
 
+#include "insightmap/foundation/parallel.hpp"
+
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <random>
 #include <stdexcept>
 #include <string>
-#include <thread>
 
 namespace insightmap::spatial {
 
@@ -83,27 +83,19 @@ CoverageTable compute_coverage(const RayCaster& caster, const std::vector<Candid
                            v * (s.vertices[tri[2]] - s.vertices[tri[0]]));
   }
   table.seen.resize(views.size());
-  std::atomic<std::size_t> next{0};
-  // Each worker fills only seen[v] of the views it claims.
-  auto worker = [&] {
-    for (std::size_t v = next.fetch_add(1); v < views.size(); v = next.fetch_add(1)) {
-      const Eigen::Isometry3f T_cam_world = views[v].T_world_cam.inverse();
-      const Eigen::Vector3f origin = views[v].T_world_cam.translation();
-      auto& seen = table.seen[v];
-      for (std::size_t p = 0; p < table.points.size(); ++p) {
-        const Eigen::Vector3f pc = T_cam_world * table.points[p];
-        if (pc.z() < 0.05f || pc.norm() > cfg.max_range) continue;
-        const Eigen::Vector2f uv = k.project(pc);
-        if (uv.x() < -0.5f || uv.y() < -0.5f || uv.x() > k.width - 0.5f || uv.y() > k.height - 0.5f) continue;
-        if (caster.visible(origin, table.points[p], 2e-3f)) seen.push_back(static_cast<std::uint32_t>(p));
-      }
+  // Each call fills only seen[v] of its own view.
+  foundation::parallel_for(foundation::resolve_threads(0), views.size(), [&](std::size_t v, int) {
+    const Eigen::Isometry3f T_cam_world = views[v].T_world_cam.inverse();
+    const Eigen::Vector3f origin = views[v].T_world_cam.translation();
+    auto& seen = table.seen[v];
+    for (std::size_t p = 0; p < table.points.size(); ++p) {
+      const Eigen::Vector3f pc = T_cam_world * table.points[p];
+      if (pc.z() < 0.05f || pc.norm() > cfg.max_range) continue;
+      const Eigen::Vector2f uv = k.project(pc);
+      if (uv.x() < -0.5f || uv.y() < -0.5f || uv.x() > k.width - 0.5f || uv.y() > k.height - 0.5f) continue;
+      if (caster.visible(origin, table.points[p], 2e-3f)) seen.push_back(static_cast<std::uint32_t>(p));
     }
-  };
-  const int n = std::max(1, std::min<int>(static_cast<int>(std::thread::hardware_concurrency()), static_cast<int>(views.size())));
-  std::vector<std::thread> pool;
-  for (int i = 1; i < n; ++i) pool.emplace_back(worker);
-  worker();
-  for (auto& t : pool) t.join();
+  });
   return table;
 }
 

@@ -6,6 +6,7 @@ insightmap_add_test(test_llm_ops SOURCES test_llm_ops.cpp DEPS insightmap::model
 insightmap_add_test(test_llm_packed SOURCES test_llm_packed.cpp DEPS insightmap::model LABELS unit TIMEOUT 60)
 insightmap_add_test(test_llm_model SOURCES test_llm_model.cpp DEPS insightmap::model LABELS unit TIMEOUT 120)
 insightmap_add_test(test_llm_grow SOURCES test_llm_grow.cpp DEPS insightmap::model LABELS unit TIMEOUT 60)
+insightmap_add_test(test_checkpoint_manifest SOURCES test_checkpoint_manifest.cpp DEPS insightmap::model LABELS unit TIMEOUT 60)
 insightmap_add_test(test_llm_parity SOURCES test_llm_parity.cpp DEPS insightmap::model LABELS unit TIMEOUT 120)
 # The kernels, the parity run and the whole-model gradients once more on the portable path (OpenBLAS
 # products, Eigen element-wise code), which machines without AVX-512 take.

@@ -1,6 +1,8 @@
 # Tests of train/ (insightmap_add_test, labels unit / integration / slow).
 insightmap_add_test(test_train_units SOURCES test_train_units.cpp DEPS insightmap::train LABELS unit TIMEOUT 60)
 insightmap_add_test(test_train_resume SOURCES test_train_resume.cpp DEPS insightmap::train LABELS unit TIMEOUT 300)
+insightmap_add_test(test_train_kill SOURCES test_train_kill.cpp DEPS insightmap::train LABELS integration fault TIMEOUT 300)
+add_dependencies(test_train_kill insightmap-train)
 find_program(INSIGHTMAP_MPIRUN mpirun)
 if(TARGET MPI::MPI_CXX AND INSIGHTMAP_MPIRUN)
   insightmap_add_test(test_train_mpi SOURCES test_train_mpi.cpp DEPS insightmap::train LABELS integration TIMEOUT 300)

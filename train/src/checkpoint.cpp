@@ -1,5 +1,6 @@
 #include "insightmap/train/checkpoint.hpp"
 
+#include "insightmap/model/manifest.hpp"
 #include "insightmap/model/safetensors.hpp"
 
 #include <fcntl.h>
@@ -10,7 +11,6 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <sstream>
 
 namespace insightmap::train {
 namespace fs = std::filesystem;
@@ -53,19 +53,6 @@ void write_text_atomic(const std::string& path, const std::string& text) {
 }
 }  // namespace
 
-std::uint64_t file_fnv1a64(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw CheckpointError("cannot read '" + path + "'");
-  std::uint64_t h = 1469598103934665603ULL;
-  std::vector<char> buf(1 << 16);
-  while (in) {
-    in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
-    const auto n = in.gcount();
-    for (std::streamsize i = 0; i < n; ++i) h = (h ^ static_cast<unsigned char>(buf[i])) * 1099511628211ULL;
-  }
-  return h;
-}
-
 void save_checkpoint(const std::string& dir, const TrainState& state, const std::vector<float>& exp_avg,
                      const std::vector<float>& exp_avg_sq, const std::function<void(const std::string&)>& write_files) {
   const fs::path target(dir);
@@ -86,9 +73,7 @@ void save_checkpoint(const std::string& dir, const TrainState& state, const std:
       if (!e.is_regular_file()) continue;
       const std::string name = e.path().filename().string();
       if (name == kStateFile) continue;
-      std::ostringstream hex;
-      hex << std::hex << file_fnv1a64(e.path().string());
-      files[name] = {{"bytes", e.file_size()}, {"fnv1a64", hex.str()}};
+      files[name] = {{"bytes", e.file_size()}, {"fnv1a64", model::fnv1a64_hex(model::file_fnv1a64(e.path().string()))}};
     }
     json j{{"format", "insightmap-train-state"},
            {"version", 1},
@@ -138,18 +123,11 @@ LoadedCheckpoint load_checkpoint(const std::string& dir) {
     if (j.at("format") != "insightmap-train-state")
       throw CheckpointError("format is " + j.at("format").dump() + ", expected \"insightmap-train-state\"");
     if (j.at("version") != 1) throw CheckpointError("version " + j.at("version").dump() + " is not supported (1)");
-    for (auto it = j.at("files").begin(); it != j.at("files").end(); ++it) {
-      const std::string path = dir + "/" + it.key();
-      if (!fs::exists(path)) throw CheckpointError("missing file " + it.key());
-      const auto bytes = fs::file_size(path);
-      if (bytes != it.value().at("bytes").get<std::uintmax_t>())
-        throw CheckpointError(it.key() + " has " + std::to_string(bytes) + " bytes, the checkpoint recorded " +
-                              it.value().at("bytes").dump() + " (truncated or replaced)");
-      std::ostringstream hex;
-      hex << std::hex << file_fnv1a64(path);
-      if (hex.str() != it.value().at("fnv1a64").get<std::string>())
-        throw CheckpointError(it.key() + " fails its checksum (fnv1a64 " + hex.str() + ", recorded " +
-                              it.value().at("fnv1a64").get<std::string>() + "): the file is corrupt");
+    // Every recorded file, the optimiser moments included, must be there and intact.
+    try {
+      model::verify_manifest(dir, {});
+    } catch (const std::runtime_error& e) {
+      throw CheckpointError(e.what());
     }
     auto& s = out.state;
     s.stage = j.at("stage").get<std::string>();
@@ -184,17 +162,28 @@ std::string latest_checkpoint(const std::string& output_dir) {
 void mark_latest(const std::string& output_dir, const std::string& dir, int keep) {
   const fs::path ckdir = fs::path(output_dir) / "checkpoints";
   write_text_atomic((ckdir / "latest").string(), fs::path(dir).filename().string() + "\n");
-  std::vector<std::string> steps;
+  // What another (killed) process's save left: its half-written copy (`<dir>.tmp-<pid>`, or the
+  // file `latest.tmp.<pid>`), or the old copy it moved aside (`<dir>.old-<pid>`) once the new one is
+  // in place. This process's own are never in flight here: mark_latest follows the save.
+  const std::string pid = std::to_string(::getpid());
+  std::vector<std::string> steps, stale;
   for (const auto& e : fs::directory_iterator(ckdir)) {
     const std::string n = e.path().filename().string();
-    if (e.is_directory() && n.rfind("step-", 0) == 0 && n.find(".tmp") == std::string::npos &&
-        n.find(".old") == std::string::npos)
+    const auto tmp = n.find(e.is_directory() ? ".tmp-" : ".tmp."), old = e.is_directory() ? n.find(".old-") : std::string::npos;
+    if (tmp != std::string::npos || old != std::string::npos) {
+      const std::size_t at = tmp != std::string::npos ? tmp : old;
+      const bool ours = n.compare(at + 5, std::string::npos, pid) == 0;
+      const bool replaced = old != std::string::npos && fs::is_directory(ckdir / n.substr(0, old));
+      if (!ours && (tmp != std::string::npos || replaced)) stale.push_back(n);
+    } else if (e.is_directory() && n.rfind("step-", 0) == 0) {
       steps.push_back(n);
+    }
   }
+  std::error_code ec;
+  for (const auto& n : stale) fs::remove_all(ckdir / n, ec);
   std::sort(steps.begin(), steps.end());
   const std::string keep_name = fs::path(dir).filename().string();
   const int excess = static_cast<int>(steps.size()) - keep;
-  std::error_code ec;
   for (int i = 0; i < excess; ++i)
     if (steps[i] != keep_name) fs::remove_all(ckdir / steps[i], ec);
 }

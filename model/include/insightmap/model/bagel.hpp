@@ -53,6 +53,8 @@ class Bagel {
   void init_random(uint64_t seed, float std = 0.02f, float norm_std = 0.1f);
   // Loads every parameter from a BAGEL state_dict file (strict: names and shapes must match).
   void load_weights(const std::string& model_safetensors);
+  // dir/config.json + dir/model.safetensors. A directory with trainer_state.json is first checked
+  // against its manifest (manifest.hpp); throws std::runtime_error naming the bad file.
   static Bagel load(const std::string& dir);
   void save(const std::string& dir, const std::string& source_dir = "") const;
 

@@ -36,9 +36,6 @@ struct TrainState {
   nlohmann::json extra = nlohmann::json::object();  // e.g. the DAgger aggregate's location
 };
 
-// FNV-1a 64 over a file's bytes; throws CheckpointError naming the file if unreadable.
-std::uint64_t file_fnv1a64(const std::string& path);
-
 // Writes a checkpoint: `write_files(tmp_dir)` writes the model files into the temporary directory,
 // then the optimiser moments and trainer_state.json (with the hashes of every file) are added and
 // the directory renamed to `dir` (an existing `dir` is replaced). Throws CheckpointError.
@@ -55,7 +52,9 @@ LoadedCheckpoint load_checkpoint(const std::string& dir);
 
 // The newest checkpoint of an output directory (OUTPUT/checkpoints/latest names it); "" if none.
 std::string latest_checkpoint(const std::string& output_dir);
-// Records `dir` as the latest (atomically) and deletes step checkpoints beyond the newest `keep`.
+// Records `dir` as the latest (atomically), deletes step checkpoints beyond the newest `keep`, and
+// removes what a killed process's save left in OUTPUT/checkpoints (its `.tmp-<pid>` copy; its
+// `.old-<pid>` copy once the replacement is in place).
 void mark_latest(const std::string& output_dir, const std::string& dir, int keep);
 
 }  // namespace insightmap::train

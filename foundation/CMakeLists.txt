@@ -1,0 +1,6 @@
+# foundation/: what every other module may use and that uses nothing of the project.
+#   insightmap_foundation   parallel_for / parallel_chunks: the one way project code runs work on
+#                           several threads, with exceptions carried back to the caller
+insightmap_add_library(foundation
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/parallel.cpp
+  DEPS Threads::Threads)
