@@ -35,6 +35,8 @@ find_package(fastrtps REQUIRED)
 find_package(embree 3 REQUIRED)
 find_package(CHOLMOD REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+# DDS Security's file checks (protocol/src/security.cpp); Fast DDS's own plugins link it too.
+find_package(OpenSSL 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(MPI COMPONENTS CXX)
 find_package(OpenMP REQUIRED COMPONENTS CXX)

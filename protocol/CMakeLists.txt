@@ -36,8 +36,9 @@ target_include_directories(insightmap_wire PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/ge
 target_link_libraries(insightmap_wire PUBLIC fastcdr fastrtps)
 
 insightmap_add_library(protocol
-  SOURCES src/dds.cpp src/wire.cpp src/reply_filter.cpp
-  DEPS insightmap_wire fastrtps fastcdr Eigen3::Eigen opencv_core opencv_imgproc opencv_imgcodecs)
+  SOURCES src/dds.cpp src/wire.cpp src/reply_filter.cpp src/security.cpp
+  DEPS insightmap_wire fastrtps fastcdr Eigen3::Eigen opencv_core opencv_imgproc opencv_imgcodecs
+       OpenSSL::Crypto nlohmann_json::nlohmann_json)
 target_compile_definitions(insightmap_protocol PUBLIC
   INSIGHTMAP_QOS_DIR="${CMAKE_CURRENT_SOURCE_DIR}/qos")
 

@@ -54,6 +54,12 @@ Client::Client(ClientOptions options) : options_(std::move(options)) {
     options_.client_id = id.str();
     protocol::reply_filter_parameter(options_.client_id);  // the name must be a valid id prefix
   }
+  if (!options_.security_dir.empty()) {
+    security_ = protocol::load_security_identity(options_.security_dir);
+    if (security_->role == "server")
+      throw protocol::SecurityError("security: " + security_->dir + "/identity.json: '" + security_->name +
+                                    "' is the server's identity; a client needs a robot or admin identity");
+  }
   build_participant();
 }
 
@@ -66,12 +72,15 @@ void Client::build_participant() {
   protocol::register_wire_type_objects();
   const auto qos = protocol::qos_set(options_.qos);
   protocol::load_qos_set(qos);
-  participant_ = std::make_unique<protocol::Participant>(qos.xml_path, qos.participant, options_.domain);
+  participant_ = std::make_unique<protocol::Participant>(qos.xml_path, qos.participant, options_.domain,
+                                                         security_ ? &*security_ : nullptr,
+                                                         options_.participant_qos_hook);
   fdds::TypeSupport request_type(new wire::RequestPubSubType());
   fdds::TypeSupport reply_type(new wire::ReplyPubSubType());
-  auto* request_topic = participant_->topic(protocol::kRequestTopic, request_type);
-  auto* frames_topic = participant_->topic(protocol::kFramesTopic, request_type);
-  auto* reply_topic = participant_->topic(protocol::kReplyTopic, reply_type);
+  const std::string who = identity();
+  auto* request_topic = participant_->topic(protocol::request_topic(who), request_type);
+  auto* frames_topic = participant_->topic(protocol::frames_topic(who), request_type);
+  auto* reply_topic = participant_->topic(protocol::reply_topic(who), reply_type);
   request_writer_ = participant_->writer(request_topic, qos.request_writer);
   frames_writer_ = participant_->writer(frames_topic, qos.frames_writer);
   auto* filtered = protocol::create_reply_filter_topic(participant_->get(), reply_topic, options_.client_id);
@@ -93,7 +102,8 @@ const ServerInfo& Client::connect() {
   };
   if (!protocol::wait_for_readers(request_writer_, 1, left()) || !protocol::wait_for_readers(frames_writer_, 1, left()))
     throw TimeoutError("no insightmapd found on DDS domain " + std::to_string(options_.domain) + " (QoS '" +
-                       options_.qos + "') within " + std::to_string(options_.discovery_timeout.count()) + " ms");
+                       options_.qos + "'" + (security_ ? ", identity '" + security_->name + "'" : std::string()) +
+                       ") within " + std::to_string(options_.discovery_timeout.count()) + " ms");
   // The server's reply writer may match our reader a little after its readers matched our writers;
   // the first handshake is retried (same id) until then.
   wire::Request hs = make_request(wire::REQ_HANDSHAKE);

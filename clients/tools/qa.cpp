@@ -37,6 +37,8 @@ int main(int argc, char** argv) {
   app.add_option("--score-json", score_json, "write the scores (insightmap-score qa format)");
   app.add_option("--domain", co.domain, "DDS domain id")->check(CLI::Range(0, 232));
   app.add_option("--qos", co.qos, "QoS set: localhost | robot_wifi");
+  app.add_option("--security-dir", co.security_dir,
+                 "DDS Security: this client's identity folder of scripts/dds-security-keys (docs/security.md)");
   app.add_option("--timeout-ms", timeout_ms, "per-attempt reply timeout")->check(CLI::PositiveNumber);
   CLI11_PARSE(app, argc, argv);
   try {

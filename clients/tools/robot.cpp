@@ -23,6 +23,8 @@ int main(int argc, char** argv) {
   int timeout_ms = 30000, discovery_ms = 30000;
   app.add_option("--domain", co.domain, "DDS domain id")->check(CLI::Range(0, 232));
   app.add_option("--qos", co.qos, "QoS set: localhost | robot_wifi");
+  app.add_option("--security-dir", co.security_dir,
+                 "DDS Security: this client's identity folder of scripts/dds-security-keys (docs/security.md)");
   app.add_option("--encoding", encoding, "frame encoding: raw | png | jpeg");
   app.add_option("--width", cfg.width, "frame width (px)");
   app.add_option("--height", cfg.height, "frame height (px)");

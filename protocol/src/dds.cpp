@@ -1,5 +1,7 @@
 #include "insightmap/protocol/dds.hpp"
 
+#include "insightmap/protocol/security.hpp"
+
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/publisher/qos/DataWriterQos.hpp>
 #include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
@@ -35,12 +37,25 @@ void load_profiles(const std::string& xml_path) {
   loaded.insert(xml_path);
 }
 
-Participant::Participant(const std::string& xml_path, const std::string& profile, int domain)
+Participant::Participant(const std::string& xml_path, const std::string& profile, int domain,
+                         const SecurityIdentity* security, const ParticipantQosHook& hook)
     : xml_path_(xml_path), domain_(domain) {
   if (domain < 0 || domain > 232) throw DdsError("DDS domain " + std::to_string(domain) + " is out of range [0, 232]");
   load_profiles(xml_path);
   auto* factory = dds::DomainParticipantFactory::get_instance();
-  participant_ = factory->create_participant_with_profile(static_cast<dds::DomainId_t>(domain), profile);
+  if (!security && !hook) {
+    participant_ = factory->create_participant_with_profile(static_cast<dds::DomainId_t>(domain), profile);
+  } else {
+    dds::DomainParticipantQos qos;
+    if (factory->get_participant_qos_from_profile(profile, qos) != ReturnCode_t::RETCODE_OK)
+      throw DdsError("no participant profile '" + profile + "' in '" + xml_path + "'");
+    if (security) add_security_properties(*security, qos.properties());
+    if (hook) hook(qos);
+    participant_ = factory->create_participant(static_cast<dds::DomainId_t>(domain), qos);
+  }
+  if (!participant_ && security)
+    throw DdsError("cannot create the secure DDS participant of identity '" + security->name + "' (" + security->dir +
+                   ") on domain " + std::to_string(domain) + ": Fast DDS's security plugins refused it (its log says why)");
   if (!participant_)
     throw DdsError("cannot create DDS participant from profile '" + profile + "' in '" + xml_path + "' on domain " +
                    std::to_string(domain));

@@ -61,6 +61,7 @@ nlohmann::json ServerConfig::to_json() const {
           {"reload_dir", reload_dir},
           {"domain", domain},
           {"qos", qos},
+          {"security_dir", security_dir},
           {"metrics_port", metrics_port},
           {"endpoint_threads", endpoint_threads},
           {"default_deadline_ms", default_deadline_ms},
@@ -111,7 +112,7 @@ nlohmann::json ServerConfig::to_json() const {
 ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   ServerConfig c;
   reject_unknown(j,
-                 {"checkpoint", "random_init", "reload_dir", "domain", "qos", "metrics_port", "endpoint_threads", "default_deadline_ms",
+                 {"checkpoint", "random_init", "reload_dir", "domain", "qos", "security_dir", "metrics_port", "endpoint_threads", "default_deadline_ms",
                   "max_deadline_ms", "drain_timeout_ms", "max_image_px", "max_requests", "exit_after_idle_s", "log_level", "decode_weights", "scheduler", "session",
                   "scene"},
                  "");
@@ -120,6 +121,7 @@ ServerConfig ServerConfig::from_json(const nlohmann::json& j) {
   take(j, "reload_dir", c.reload_dir, "");
   take(j, "domain", c.domain, "");
   take(j, "qos", c.qos, "");
+  take(j, "security_dir", c.security_dir, "");
   take(j, "metrics_port", c.metrics_port, "");
   take(j, "endpoint_threads", c.endpoint_threads, "");
   take(j, "default_deadline_ms", c.default_deadline_ms, "");

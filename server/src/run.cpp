@@ -55,7 +55,7 @@ int reexec_with_pixel_wall(char** argv, std::uint64_t pixels) {
 int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::string& engine_description) {
   CLI::App app{"insightmapd: serves the InsightMap model over DDS (navigation, QA, grounding, imagine).\n"
                "Engine: " + engine_description};
-  std::string config_path, checkpoint, random_init, qos, log_level, decode_weights;
+  std::string config_path, checkpoint, random_init, qos, log_level, decode_weights, security_dir;
   int domain = -1, metrics_port = -2, max_queue = -1, max_active = -1, token_budget = -1, deadline_ms = -1;
   std::uint64_t requests = 0;
   double exit_after_idle = -1;
@@ -67,6 +67,9 @@ int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::str
                  "(when it does not exist) and serve it");
   app.add_option("--domain", domain, "DDS domain id [0, 232]");
   app.add_option("--qos", qos, "QoS profile set: localhost | robot_wifi");
+  app.add_option("--security-dir", security_dir,
+                 "DDS Security: the server's identity folder of scripts/dds-security-keys (authenticated, "
+                 "access-controlled, encrypted; docs/security.md). Without it the domain is open");
   app.add_option("--metrics-port", metrics_port, "Prometheus port on 127.0.0.1 (0 = any free port, -1 = off)");
   app.add_option("--max-queue", max_queue, "queued requests per priority class before REJECTED");
   app.add_option("--max-active", max_active, "sequences in prefill/decode at once");
@@ -93,6 +96,7 @@ int run_insightmapd(int argc, char** argv, EngineFactory factory, const std::str
     if (!random_init.empty()) config.random_init = random_init;
     if (domain >= 0) config.domain = domain;
     if (!qos.empty()) config.qos = qos;
+    if (!security_dir.empty()) config.security_dir = security_dir;
     if (metrics_port != -2) config.metrics_port = metrics_port;
     if (max_queue >= 0) config.scheduler.max_queue = static_cast<std::size_t>(max_queue);
     if (max_active >= 0) config.scheduler.max_active = static_cast<std::size_t>(max_active);

@@ -128,6 +128,29 @@ Task task_of(wire::RequestKind k, const wire::Request& r) {
 Server::Server(const ServerConfig& config, EngineFactory factory)
     : config_(config), factory_(std::move(factory)), sessions_(config.session), scenes_(config.scene) {
   config_.validate();
+  if (!config_.security_dir.empty()) {
+    TransportSecurity sec;
+    sec.identity = protocol::load_security_identity(config_.security_dir);
+    if (sec.identity.role != "server")
+      throw protocol::SecurityError("security: " + sec.identity.dir + "/identity.json: identity '" + sec.identity.name +
+                                    "' is a " + sec.identity.role + "; insightmapd needs the server identity");
+    sec.clients = protocol::load_access_list(config_.security_dir);
+    security_ = std::move(sec);
+  }
+}
+
+// Requests of one identity are told apart from another's with the same self-declared client_id:
+// the scheduler's key (cancel, supersession) carries the identity.
+namespace {
+std::string scoped_client(const Peer& peer, const std::string& client_id) {
+  return peer.identity.empty() ? client_id : peer.identity + "/" + client_id;
+}
+}  // namespace
+
+std::shared_ptr<NavSession> Server::own_session(const std::string& id, const Peer& peer) const {
+  auto s = sessions_.find(id);
+  if (!s || s->owner() != peer.identity) return nullptr;
+  return s;
 }
 
 Server::~Server() {
@@ -137,6 +160,17 @@ Server::~Server() {
 
 void Server::start() {
   health_ = wire::LOADING;
+  if (!security_) {
+    log_event("warn", "domain_open",
+              {{"domain", config_.domain},
+               {"message", "DDS security is off: any participant on this domain can read every robot's frames and "
+                           "replies, act on or close any session, cancel any request and reload the model "
+                           "(--security-dir DIR turns it on; docs/security.md)"}});
+  } else {
+    log_event("info", "security_on",
+              {{"domain", config_.domain}, {"identity", security_->identity.name}, {"dir", security_->identity.dir},
+               {"robots", security_->clients.robots}, {"admins", security_->clients.admins}});
+  }
   if (config_.metrics_port >= 0)
     http_ = std::make_unique<MetricsHttpServer>(metrics_, config_.metrics_port, [this] {
       const auto h = health_.load();
@@ -146,7 +180,8 @@ void Server::start() {
   // requests are REJECTED with retry-after.
   transport_ = std::make_unique<DdsTransport>(
       protocol::qos_set(config_.qos), config_.domain,
-      [this](wire::Request&& r, bool overloaded) { handle(std::move(r), overloaded); }, config_.endpoint_threads);
+      [this](wire::Request&& r, const Peer& peer, bool overloaded) { handle(std::move(r), peer, overloaded); },
+      config_.endpoint_threads, 256, 1024, security_);
   transport_->start();
   const auto t0 = Clock::now();
   auto engine = factory_(config_, config_.checkpoint);
@@ -212,20 +247,20 @@ wire::ModelInfo Server::model_info() const {
   return info;
 }
 
-void Server::reply(wire::Reply& r, const wire::Request& req, Clock::time_point received) {
+void Server::reply(wire::Reply& r, const wire::Request& req, const Peer& peer, Clock::time_point received) {
   r.protocol_version(wire::WIRE_PROTOCOL_VERSION);
   r.client_id(req.id().client_id());
   r.seq(req.id().seq());
   r.kind(req.kind());
   r.timings().total_ms(static_cast<float>(ms_since(received)));
-  transport_->send(r);
+  transport_->send(peer, r);
   ++replies_;
   if (req.kind() != wire::REQ_STATUS && req.kind() != wire::REQ_HANDSHAKE) ++counted_replies_;
   metrics_.observe("insightmap_stage_seconds", "stage=\"total\"", ms_since(received) / 1e3);
   metrics_.add("insightmap_replies_total", "error=\"" + protocol::to_string(r.error()) + "\"");
 }
 
-void Server::reply_error(const wire::Request& req, Clock::time_point received, wire::ErrorCode code,
+void Server::reply_error(const wire::Request& req, const Peer& peer, Clock::time_point received, wire::ErrorCode code,
                          const std::string& field, const std::string& message, std::uint32_t retry_after_ms) {
   wire::Reply r;
   r.error(code);
@@ -235,10 +270,10 @@ void Server::reply_error(const wire::Request& req, Clock::time_point received, w
   log_event(code == wire::INTERNAL ? "error" : "info", "request_error",
             {{"client", req.id().client_id()}, {"seq", req.id().seq()}, {"kind", protocol::to_string(req.kind())},
              {"error", protocol::to_string(code)}, {"field", field}, {"message", message}});
-  reply(r, req, received);
+  reply(r, req, peer, received);
 }
 
-void Server::handle(wire::Request&& req, bool overloaded) {
+void Server::handle(wire::Request&& req, const Peer& peer, bool overloaded) {
   const auto t0 = Clock::now();
   last_request_ns_ = std::chrono::duration_cast<std::chrono::nanoseconds>(t0.time_since_epoch()).count();
   if (req.id().client_id().empty()) {
@@ -248,7 +283,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
     return;
   }
   if (overloaded) {
-    reply_error(req, t0, wire::REJECTED, "", "endpoint queue is full", config_.scheduler.retry_after_ms);
+    reply_error(req, peer, t0, wire::REJECTED, "", "endpoint queue is full", config_.scheduler.retry_after_ms);
     return;
   }
   try {
@@ -261,6 +296,10 @@ void Server::handle(wire::Request&& req, bool overloaded) {
     if (req.deadline_ms() > static_cast<std::uint32_t>(config_.max_deadline_ms))
       throw protocol::FieldError("deadline_ms", std::to_string(req.deadline_ms()) + " exceeds the limit " +
                                                     std::to_string(config_.max_deadline_ms) + " (max_deadline_ms)");
+    // With security on, what changes the server for everyone needs an admin identity.
+    if (security_ && !peer.admin && (req.kind() == wire::REQ_RELOAD || req.kind() == wire::REQ_UPLOAD_SCENE))
+      throw protocol::FieldError("kind", protocol::to_string(req.kind()) + " needs an admin identity; '" + peer.identity +
+                                             "' is not one (access.json)");
     const bool model_kind = req.kind() == wire::REQ_ACT || req.kind() == wire::REQ_OBSERVE_ACT ||
                             req.kind() == wire::REQ_QA || req.kind() == wire::REQ_GROUND ||
                             req.kind() == wire::REQ_IMAGINE || req.kind() == wire::REQ_RELOAD;
@@ -270,7 +309,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
     const bool gated = model_kind ? health_.load() != wire::READY
                                   : req.kind() == wire::REQ_CANCEL && scheduler() == nullptr;
     if (gated) {
-      reply_error(req, t0, wire::REJECTED, "",
+      reply_error(req, peer, t0, wire::REJECTED, "",
                   health_.load() == wire::LOADING ? "server is loading the model" : "server is draining",
                   config_.scheduler.retry_after_ms * 4);
       return;
@@ -291,25 +330,26 @@ void Server::handle(wire::Request&& req, bool overloaded) {
         h.limits().max_scene_views(static_cast<uint32_t>(config_.scene.max_upload_views));
         h.limits().default_deadline_ms(static_cast<uint32_t>(config_.default_deadline_ms));
         h.model(model_info());
-        reply(r, req, t0);
+        reply(r, req, peer, t0);
         return;
       }
-      case wire::REQ_STATUS: on_status(req, t0); return;
-      case wire::REQ_OPEN_SESSION: on_open(req, t0); return;
-      case wire::REQ_OBSERVE: on_observe(req, t0, false); return;
-      case wire::REQ_OBSERVE_ACT: on_observe(req, t0, true); return;
+      case wire::REQ_STATUS: on_status(req, peer, t0); return;
+      case wire::REQ_OPEN_SESSION: on_open(req, peer, t0); return;
+      case wire::REQ_OBSERVE: on_observe(req, peer, t0, false); return;
+      case wire::REQ_OBSERVE_ACT: on_observe(req, peer, t0, true); return;
       case wire::REQ_CLOSE_SESSION: {
-        if (!sessions_.close(req.close_session().session_id())) {
-          reply_error(req, t0, wire::NOT_FOUND, "close_session.session_id",
+        if (!own_session(req.close_session().session_id(), peer) ||
+            !sessions_.close(req.close_session().session_id())) {
+          reply_error(req, peer, t0, wire::NOT_FOUND, "close_session.session_id",
                       "no session '" + req.close_session().session_id() + "'");
           return;
         }
         wire::Reply r;
         r.session().session_id(req.close_session().session_id());
-        reply(r, req, t0);
+        reply(r, req, peer, t0);
         return;
       }
-      case wire::REQ_UPLOAD_SCENE: on_upload(req, t0); return;
+      case wire::REQ_UPLOAD_SCENE: on_upload(req, peer, t0); return;
       case wire::REQ_ACT:
       case wire::REQ_QA:
       case wire::REQ_GROUND:
@@ -319,9 +359,9 @@ void Server::handle(wire::Request&& req, bool overloaded) {
         if (req.kind() == wire::REQ_ACT || req.kind() == wire::REQ_IMAGINE) {
           const auto& sid = req.kind() == wire::REQ_ACT ? req.act().session_id() : req.imagine().session_id();
           const std::string field = req.kind() == wire::REQ_ACT ? "act.session_id" : "imagine.session_id";
-          auto s = sessions_.find(sid);
+          auto s = own_session(sid, peer);
           if (!s) {
-            reply_error(req, t0, wire::NOT_FOUND, field, "no session '" + sid + "'");
+            reply_error(req, peer, t0, wire::NOT_FOUND, field, "no session '" + sid + "'");
             return;
           }
           s->touch();
@@ -338,7 +378,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
           check_text(q.situation(), "qa.situation", false);
           job.request.scene = scenes_.find(q.scene_id());
           if (!job.request.scene) {
-            reply_error(req, t0, wire::NOT_FOUND, "qa.scene_id", "no scene '" + q.scene_id() + "' (never uploaded, or evicted; upload it again)");
+            reply_error(req, peer, t0, wire::NOT_FOUND, "qa.scene_id", "no scene '" + q.scene_id() + "' (never uploaded, or evicted; upload it again)");
             return;
           }
           job.request.text = q.question();
@@ -352,7 +392,7 @@ void Server::handle(wire::Request&& req, bool overloaded) {
                                            std::to_string(config_.scene.max_proposals) + " (scene.max_proposals)");
           job.request.scene = scenes_.find(g.scene_id());
           if (!job.request.scene) {
-            reply_error(req, t0, wire::NOT_FOUND, "ground.scene_id", "no scene '" + g.scene_id() + "' (never uploaded, or evicted; upload it again)");
+            reply_error(req, peer, t0, wire::NOT_FOUND, "ground.scene_id", "no scene '" + g.scene_id() + "' (never uploaded, or evicted; upload it again)");
             return;
           }
           job.request.text = g.description();
@@ -371,17 +411,17 @@ void Server::handle(wire::Request&& req, bool overloaded) {
             job.request.proposals.push_back(w);
           }
         }
-        submit(req, t0, std::move(job), ms_since(t0), 0.0);
+        submit(req, peer, t0, std::move(job), ms_since(t0), 0.0);
         return;
       }
       case wire::REQ_CANCEL: {
-        if (!scheduler()->cancel({req.id().client_id(), req.cancel().seq()})) {
-          reply_error(req, t0, wire::NOT_FOUND, "cancel.seq",
+        if (!scheduler()->cancel({scoped_client(peer, req.id().client_id()), req.cancel().seq()})) {
+          reply_error(req, peer, t0, wire::NOT_FOUND, "cancel.seq",
                       "request " + std::to_string(req.cancel().seq()) + " of this client is not queued or running");
           return;
         }
         wire::Reply r;
-        reply(r, req, t0);
+        reply(r, req, peer, t0);
         return;
       }
       case wire::REQ_RELOAD: {
@@ -392,27 +432,27 @@ void Server::handle(wire::Request&& req, bool overloaded) {
         ServerConfig load_config = config_;
         load_config.random_init.clear();
         scheduler()->reload([this, load_config, dir] { return factory_(load_config, dir); },
-                           [this, keep, t0](const std::string& error) {
+                           [this, keep, t0, peer](const std::string& error) {
                              if (!error.empty()) {
-                               reply_error(*keep, t0, wire::INTERNAL, "reload.checkpoint_dir", error);
+                               reply_error(*keep, peer, t0, wire::INTERNAL, "reload.checkpoint_dir", error);
                                return;
                              }
-                             on_status(*keep, t0);
+                             on_status(*keep, peer, t0);
                            });
         return;
       }
     }
     throw protocol::FieldError("kind", std::to_string(static_cast<int>(req.kind())) + " is not a known RequestKind");
   } catch (const protocol::FieldError& e) {
-    reply_error(req, t0, wire::INVALID_ARGUMENT, e.field, e.what());
+    reply_error(req, peer, t0, wire::INVALID_ARGUMENT, e.field, e.what());
   } catch (const std::invalid_argument& e) {
-    reply_error(req, t0, wire::INVALID_ARGUMENT, field_of(e.what(), req.kind()), e.what());
+    reply_error(req, peer, t0, wire::INVALID_ARGUMENT, field_of(e.what(), req.kind()), e.what());
   } catch (const std::exception& e) {
-    reply_error(req, t0, wire::INTERNAL, "", e.what());
+    reply_error(req, peer, t0, wire::INTERNAL, "", e.what());
   }
 }
 
-void Server::on_status(const wire::Request& req, Clock::time_point t0) {
+void Server::on_status(const wire::Request& req, const Peer& peer, Clock::time_point t0) {
   tick();
   wire::Reply r;
   auto& s = r.status();
@@ -441,15 +481,15 @@ void Server::on_status(const wire::Request& req, Clock::time_point t0) {
     c.value(value);
     s.counters().push_back(c);
   }
-  reply(r, req, t0);
+  reply(r, req, peer, t0);
 }
 
-void Server::on_open(const wire::Request& req, Clock::time_point t0) {
+void Server::on_open(const wire::Request& req, const Peer& peer, Clock::time_point t0) {
   const auto& o = req.open_session();
   if (!o.resume_session_id().empty()) {
-    auto s = sessions_.find(o.resume_session_id());
+    auto s = own_session(o.resume_session_id(), peer);
     if (!s) {
-      reply_error(req, t0, wire::NOT_FOUND, "open_session.resume_session_id",
+      reply_error(req, peer, t0, wire::NOT_FOUND, "open_session.resume_session_id",
                   sessions_.from_earlier_boot(o.resume_session_id())
                       ? "server restarted; open a new session ('" + o.resume_session_id() + "' was issued before it)"
                       : "no session '" + o.resume_session_id() + "' (closed or expired)");
@@ -460,7 +500,7 @@ void Server::on_open(const wire::Request& req, Clock::time_point t0) {
     r.session().session_id(s->id());
     r.session().steps(s->steps());
     r.session().resumed(true);
-    reply(r, req, t0);
+    reply(r, req, peer, t0);
     return;
   }
   check_text(o.instruction(), "open_session.instruction", true);
@@ -476,23 +516,24 @@ void Server::on_open(const wire::Request& req, Clock::time_point t0) {
   std::shared_ptr<NavSession> s;
   try {
     s = sessions_.open(o.instruction(), cam, o.options().max_steps(), static_cast<int>(o.options().idle_timeout_ms()),
-                       o.options().return_map());
+                       o.options().return_map(), peer.identity);
   } catch (const std::runtime_error& e) {
-    reply_error(req, t0, wire::REJECTED, "", e.what(), config_.scheduler.retry_after_ms * 4);
+    reply_error(req, peer, t0, wire::REJECTED, "", e.what(), config_.scheduler.retry_after_ms * 4);
     return;
   }
   metrics_.set("insightmap_sessions", "", static_cast<double>(sessions_.size()));
-  log_event("info", "session_opened", {{"session", s->id()}, {"client", req.id().client_id()}});
+  log_event("info", "session_opened",
+            {{"session", s->id()}, {"client", req.id().client_id()}, {"identity", peer.identity}});
   wire::Reply r;
   r.session().session_id(s->id());
-  reply(r, req, t0);
+  reply(r, req, peer, t0);
 }
 
-void Server::on_observe(const wire::Request& req, Clock::time_point t0, bool then_act) {
+void Server::on_observe(const wire::Request& req, const Peer& peer, Clock::time_point t0, bool then_act) {
   const auto& o = req.observe();
-  auto s = sessions_.find(o.session_id());
+  auto s = own_session(o.session_id(), peer);
   if (!s) {
-    reply_error(req, t0, wire::NOT_FOUND, "observe.session_id", "no session '" + o.session_id() + "'");
+    reply_error(req, peer, t0, wire::NOT_FOUND, "observe.session_id", "no session '" + o.session_id() + "'");
     return;
   }
   protocol::ImageLimits limits{config_.max_image_px, config_.max_image_px};
@@ -508,21 +549,21 @@ void Server::on_observe(const wire::Request& req, Clock::time_point t0, bool the
     r.observe().history_views(static_cast<uint32_t>(s->history_views()));
     r.timings().decode_input_ms(static_cast<float>(decode_ms));
     r.timings().memory_ms(static_cast<float>(memory_ms));
-    reply(r, req, t0);
+    reply(r, req, peer, t0);
     return;
   }
   if (health_.load() != wire::READY) {
-    reply_error(req, t0, wire::REJECTED, "", "server is not READY", config_.scheduler.retry_after_ms * 4);
+    reply_error(req, peer, t0, wire::REJECTED, "", "server is not READY", config_.scheduler.retry_after_ms * 4);
     return;
   }
   Job job;
   job.request.task = Task::nav;
   job.request.nav = s->snapshot();
   job.latest_only_key = s->id();
-  submit(req, t0, std::move(job), decode_ms, memory_ms);
+  submit(req, peer, t0, std::move(job), decode_ms, memory_ms);
 }
 
-void Server::on_upload(const wire::Request& req, Clock::time_point t0) {
+void Server::on_upload(const wire::Request& req, const Peer& peer, Clock::time_point t0) {
   const auto& u = req.upload_scene();
   std::shared_ptr<const SceneData> scene;
   protocol::ImageLimits limits{config_.max_image_px, config_.max_image_px};
@@ -562,7 +603,7 @@ void Server::on_upload(const wire::Request& req, Clock::time_point t0) {
       scene = scenes_.add(std::move(views));
     }
   } catch (const std::runtime_error& e) {
-    reply_error(req, t0, wire::REJECTED, "", e.what(), config_.scheduler.retry_after_ms * 4);
+    reply_error(req, peer, t0, wire::REJECTED, "", e.what(), config_.scheduler.retry_after_ms * 4);
     return;
   }
   metrics_.set("insightmap_scenes", "", static_cast<double>(scenes_.size()));
@@ -571,11 +612,12 @@ void Server::on_upload(const wire::Request& req, Clock::time_point t0) {
   r.scene().scene_id(scene->id);
   r.scene().views_selected(static_cast<uint32_t>(scene->views.size()));
   r.timings().memory_ms(static_cast<float>(ms_since(t0)));
-  reply(r, req, t0);
+  reply(r, req, peer, t0);
 }
 
-void Server::submit(const wire::Request& req, Clock::time_point t0, Job job, double decode_ms, double memory_ms) {
-  job.key = {req.id().client_id(), req.id().seq()};
+void Server::submit(const wire::Request& req, const Peer& peer, Clock::time_point t0, Job job, double decode_ms,
+                    double memory_ms) {
+  job.key = {scoped_client(peer, req.id().client_id()), req.id().seq()};
   // Robot navigation is interactive whatever the client says; the rest uses the request's class.
   job.priority = job.request.task == Task::nav ? Priority::interactive
                  : req.priority() == wire::PRIO_INTERACTIVE ? Priority::interactive
@@ -591,12 +633,12 @@ void Server::submit(const wire::Request& req, Clock::time_point t0, Job job, dou
   const auto snapshot = job.request.nav;
   const bool nav_map = snapshot && req.kind() != wire::REQ_IMAGINE;
   std::shared_ptr<NavSession> session = snapshot ? sessions_.find(snapshot->session_id) : nullptr;
-  job.on_done = [this, keep, t0, decode_ms, memory_ms, snapshot, nav_map, session](JobResult res) {
+  job.on_done = [this, keep, peer, t0, decode_ms, memory_ms, snapshot, nav_map, session](JobResult res) {
     static const wire::ErrorCode codes[] = {wire::OK,       wire::INVALID_ARGUMENT, wire::REJECTED, wire::EXPIRED,
                                             wire::SUPERSEDED, wire::CANCELLED,    wire::INTERNAL};
     const auto code = codes[static_cast<int>(res.outcome)];
     if (code != wire::OK) {
-      reply_error(*keep, t0, code, code == wire::INVALID_ARGUMENT ? field_of(res.message, keep->kind()) : "",
+      reply_error(*keep, peer, t0, code, code == wire::INVALID_ARGUMENT ? field_of(res.message, keep->kind()) : "",
                   res.message, code == wire::REJECTED ? config_.scheduler.retry_after_ms : 0);
       return;
     }
@@ -631,7 +673,7 @@ void Server::submit(const wire::Request& req, Clock::time_point t0, Job job, dou
         auto& g = r.ground();
         g.box_text(m.text);
         if (!m.box_ok) {
-          reply_error(*keep, t0, wire::INTERNAL, "", "the model's answer is not a box: '" + m.text + "'");
+          reply_error(*keep, peer, t0, wire::INTERNAL, "", "the model's answer is not a box: '" + m.text + "'");
           return;
         }
         g.frame_index(static_cast<uint32_t>(m.frame_index));
@@ -650,13 +692,13 @@ void Server::submit(const wire::Request& req, Clock::time_point t0, Job job, dou
         break;
       default: break;
     }
-    reply(r, *keep, t0);
+    reply(r, *keep, peer, t0);
   };
   const auto sr = scheduler()->submit(std::move(job));
   if (sr.status != SubmitStatus::accepted) {
     metrics_.add("insightmap_requests_total",
                  std::string("task=\"") + task_name(task_of(req.kind(), req)) + "\",outcome=\"rejected\"");
-    reply_error(*keep, t0, wire::REJECTED, "", sr.reason, sr.retry_after_ms);
+    reply_error(*keep, peer, t0, wire::REJECTED, "", sr.reason, sr.retry_after_ms);
   }
 }
 

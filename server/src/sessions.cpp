@@ -116,8 +116,9 @@ tasks::NavMemoryConfig memory_config(const SessionConfig& sc) {
 }  // namespace
 
 NavSession::NavSession(std::string id, std::string instruction, const PinholeCamera& camera,
-                       const SessionConfig& config, std::size_t max_steps, int idle_timeout_ms, bool return_map)
-    : id_(std::move(id)), instruction_(std::move(instruction)), camera_(camera), config_(config),
+                       const SessionConfig& config, std::size_t max_steps, int idle_timeout_ms, bool return_map,
+                       std::string owner)
+    : id_(std::move(id)), instruction_(std::move(instruction)), owner_(std::move(owner)), camera_(camera), config_(config),
       max_steps_(max_steps), idle_timeout_ms_(idle_timeout_ms), return_map_(return_map),
       memory_(std::make_unique<tasks::NavMemory>(memory_config(config))) {}
 
@@ -228,14 +229,16 @@ bool SessionStore::from_earlier_boot(const std::string& id) const {
 }
 
 std::shared_ptr<NavSession> SessionStore::open(const std::string& instruction, const PinholeCamera& camera,
-                                               std::size_t max_steps, int idle_timeout_ms, bool return_map) {
+                                               std::size_t max_steps, int idle_timeout_ms, bool return_map,
+                                               const std::string& owner) {
   std::lock_guard<std::mutex> lock(mutex_);
   if (sessions_.size() >= config_.max_sessions)
     throw std::runtime_error("too many sessions (" + std::to_string(sessions_.size()) + "/" +
                              std::to_string(config_.max_sessions) + "); close one or wait for idle expiry");
   const std::string id = "nav-" + boot_id_ + "-" + random_hex(128);
   auto s = std::make_shared<NavSession>(id, instruction, camera, config_, max_steps ? max_steps : config_.max_steps,
-                                        idle_timeout_ms > 0 ? idle_timeout_ms : config_.idle_timeout_ms, return_map);
+                                        idle_timeout_ms > 0 ? idle_timeout_ms : config_.idle_timeout_ms, return_map,
+                                        owner);
   sessions_[id] = s;
   return s;
 }

@@ -10,14 +10,14 @@
 using namespace insightmap;
 
 TEST(Transport, ReplyQueueIsBoundedPerClassAndCountsDrops) {
-  server::DdsTransport t(protocol::qos_set("localhost"), 136, [](wire::Request&&, bool) {}, 1, 16, 8);
+  server::DdsTransport t(protocol::qos_set("localhost"), 136, [](wire::Request&&, const server::Peer&, bool) {}, 1, 16, 8);
   const auto send = [&](wire::RequestKind kind, const std::string& client, std::uint32_t count) {
     for (std::uint32_t i = 0; i < count; ++i) {
       wire::Reply r;
       r.kind(kind);
       r.client_id(client);
       r.seq(i);
-      t.send(r);
+      t.send(server::Peer{}, r);
     }
   };
   send(wire::REQ_QA, "batch", 10);

@@ -11,6 +11,10 @@
 //   same id. The server does not deduplicate ids (docs/clients.md, "Retries"): a resent observe
 //   whose first copy did arrive is refused as a non-increasing frame step, which the robot treats
 //   as "already fused" and follows with a plain act.
+// * Security (docs/security.md): with `security_dir` (an identity folder of
+//   scripts/dds-security-keys) the participant authenticates as that identity and talks on its own
+//   topics insightmap/request/<identity>, insightmap/frames/<identity>, insightmap/reply/<identity>,
+//   encrypted; the server sees its requests as that identity, whatever client_id they carry.
 // * Reconnect and resume: reconnect() drops the participant and builds a new one with the same
 //   client id (seq keeps increasing), then handshakes again; a session is re-attached with
 //   open_session(..., resume_session_id).
@@ -19,6 +23,7 @@
 #pragma once
 
 #include "insightmap/protocol/dds.hpp"
+#include "insightmap/protocol/security.hpp"
 #include "insightmap/protocol/wire.hpp"
 
 #include <chrono>
@@ -57,6 +62,10 @@ struct ClientOptions {
   int retries = 2;                              // resends after a timeout (same id)
   int max_rejected_retries = 50;                // resends after REJECTED (same id)
   std::chrono::milliseconds discovery_timeout{30000};
+  // DDS Security: this client's identity folder (role robot or admin); "" = the open domain.
+  std::string security_dir;
+  // Test hook: changes the participant's QoS before it is created (e.g. a recording transport).
+  protocol::ParticipantQosHook participant_qos_hook;
   // Version written into every request; only tests (a client of another version) change it.
   std::uint32_t protocol_version = wire::WIRE_PROTOCOL_VERSION;
   // Throws std::invalid_argument naming the bad field.
@@ -95,6 +104,8 @@ class Client {
   Client& operator=(const Client&) = delete;
 
   const std::string& id() const { return options_.client_id; }
+  // The authenticated identity ("" without security_dir).
+  std::string identity() const { return security_ ? security_->name : std::string(); }
   const ClientOptions& options() const { return options_; }
 
   // Waits for a matched server (discovery_timeout), handshakes, checks the version.
@@ -144,6 +155,7 @@ class Client {
   std::optional<wire::Reply> wait(std::uint64_t seq, std::chrono::steady_clock::time_point deadline);
 
   ClientOptions options_;
+  std::optional<protocol::SecurityIdentity> security_;
   std::uint64_t next_seq_ = 1;
   std::optional<ServerInfo> info_;
   std::unique_ptr<protocol::Participant> participant_;

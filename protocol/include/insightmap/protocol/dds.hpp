@@ -6,6 +6,7 @@
 #pragma once
 
 #include <fastdds/dds/domain/DomainParticipant.hpp>
+#include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/DataReader.hpp>
@@ -14,6 +15,7 @@
 #include <fastdds/dds/topic/TypeSupport.hpp>
 
 #include <chrono>
+#include <functional>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -33,12 +35,22 @@ std::string qos_profile_path(const std::string& name);
 // by the stock transports, so every participant goes through here. Throws DdsError naming the file.
 void load_profiles(const std::string& xml_path);
 
+struct SecurityIdentity;  // security.hpp
+
+// Changes a participant's QoS after its profile is applied and before it is created (tests use it
+// to put a recording transport under a client).
+using ParticipantQosHook = std::function<void(eprosima::fastdds::dds::DomainParticipantQos&)>;
+
 // A DomainParticipant created from a named participant profile, with its own publisher and
 // subscriber. Non-copyable, non-movable (listeners keep pointers to it).
 class Participant {
  public:
   // xml_path: profile file; profile: participant profile name in it; domain: DDS domain id (0-232).
-  Participant(const std::string& xml_path, const std::string& profile, int domain);
+  // security: when given, the participant authenticates as that identity and every InsightMap
+  // topic is access-controlled and encrypted (security.hpp); its files were checked by
+  // load_security_identity. hook: see ParticipantQosHook.
+  Participant(const std::string& xml_path, const std::string& profile, int domain,
+              const SecurityIdentity* security = nullptr, const ParticipantQosHook& hook = {});
   ~Participant();
   Participant(const Participant&) = delete;
   Participant& operator=(const Participant&) = delete;

@@ -20,6 +20,9 @@ struct ServerConfig {
   std::string reload_dir;
   int domain = 0;                // DDS domain id
   std::string qos = "localhost"; // protocol::qos_set name
+  // DDS Security: the server's identity folder of scripts/dds-security-keys ("" = off: the domain
+  // is open, and insightmapd logs a domain_open warning at start). docs/security.md.
+  std::string security_dir;
   int metrics_port = 9464;       // 127.0.0.1 only; 0 = pick a free port; -1 = off
   int endpoint_threads = 2;      // validation / image decoding / TSDF workers
   int default_deadline_ms = 30000;

@@ -18,6 +18,7 @@
 #include <atomic>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 
 namespace insightmap::server {
@@ -35,8 +36,9 @@ class Server {
   // LOADING: builds the engine, starts the scheduler and the transport; READY on return.
   // Throws when the engine or DDS entities cannot be created.
   void start();
-  // The endpoint: validates, answers or enqueues. Any thread.
-  void handle(wire::Request&& request, bool overloaded);
+  // The endpoint: validates, answers or enqueues. Any thread. `peer`: who sent it (its identity
+  // owns the sessions it opens and the requests it may cancel; see docs/security.md).
+  void handle(wire::Request&& request, const Peer& peer, bool overloaded);
   // DRAINING: rejects new model work, waits for queued and running work, stops the transport.
   void drain();
   // Periodic housekeeping from the main loop: idle session expiry, gauges.
@@ -50,14 +52,18 @@ class Server {
   int metrics_port() const;
 
  private:
-  void reply(wire::Reply& r, const wire::Request& req, Clock::time_point received);
-  void reply_error(const wire::Request& req, Clock::time_point received, wire::ErrorCode code,
+  void reply(wire::Reply& r, const wire::Request& req, const Peer& peer, Clock::time_point received);
+  void reply_error(const wire::Request& req, const Peer& peer, Clock::time_point received, wire::ErrorCode code,
                    const std::string& field, const std::string& message, std::uint32_t retry_after_ms = 0);
-  void on_open(const wire::Request& req, Clock::time_point t0);
-  void on_observe(const wire::Request& req, Clock::time_point t0, bool then_act);
-  void on_upload(const wire::Request& req, Clock::time_point t0);
-  void on_status(const wire::Request& req, Clock::time_point t0);
-  void submit(const wire::Request& req, Clock::time_point t0, Job job, double decode_ms, double memory_ms);
+  void on_open(const wire::Request& req, const Peer& peer, Clock::time_point t0);
+  void on_observe(const wire::Request& req, const Peer& peer, Clock::time_point t0, bool then_act);
+  void on_upload(const wire::Request& req, const Peer& peer, Clock::time_point t0);
+  void on_status(const wire::Request& req, const Peer& peer, Clock::time_point t0);
+  void submit(const wire::Request& req, const Peer& peer, Clock::time_point t0, Job job, double decode_ms,
+              double memory_ms);
+  // The session `id` when `peer` owns it (sessions opened on the open domain have no owner and
+  // belong to everyone); nullptr otherwise, so another identity's session looks unknown.
+  std::shared_ptr<NavSession> own_session(const std::string& id, const Peer& peer) const;
   wire::ModelInfo model_info() const;
   // The scheduler once start() has published it (null while LOADING). Endpoint threads read it
   // only through this acquire load: start() builds the scheduler in scheduler_owner_ and then
@@ -65,6 +71,7 @@ class Server {
   Scheduler* scheduler() const { return scheduler_.load(std::memory_order_acquire); }
 
   ServerConfig config_;
+  std::optional<TransportSecurity> security_;  // from config.security_dir; nullopt = open domain
   EngineFactory factory_;
   Metrics metrics_;
   SessionStore sessions_;

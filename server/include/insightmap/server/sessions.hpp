@@ -64,10 +64,12 @@ struct FrameInput {
 class NavSession {
  public:
   NavSession(std::string id, std::string instruction, const PinholeCamera& camera, const SessionConfig& config,
-             std::size_t max_steps, int idle_timeout_ms, bool return_map);
+             std::size_t max_steps, int idle_timeout_ms, bool return_map, std::string owner = {});
   ~NavSession();
 
   const std::string& id() const { return id_; }
+  // The authenticated identity that opened it ("" on the open domain: no owner). Never changes.
+  const std::string& owner() const { return owner_; }
   bool return_map() const { return return_map_; }
   int idle_timeout_ms() const { return idle_timeout_ms_; }
 
@@ -87,7 +89,7 @@ class NavSession {
   Clock::time_point last_active() const;
 
  private:
-  std::string id_, instruction_;
+  std::string id_, instruction_, owner_;
   PinholeCamera camera_;
   SessionConfig config_;
   std::size_t max_steps_;
@@ -106,8 +108,9 @@ class SessionStore {
  public:
   explicit SessionStore(const SessionConfig& config);
   // Throws std::runtime_error("too many sessions ...") when full (the endpoint answers REJECTED).
+  // owner: the identity the session belongs to (NavSession::owner).
   std::shared_ptr<NavSession> open(const std::string& instruction, const PinholeCamera& camera, std::size_t max_steps,
-                                   int idle_timeout_ms, bool return_map);
+                                   int idle_timeout_ms, bool return_map, const std::string& owner = {});
   std::shared_ptr<NavSession> find(const std::string& id) const;  // nullptr when unknown / expired
   bool close(const std::string& id);
   std::size_t expire_idle();  // returns how many were dropped
