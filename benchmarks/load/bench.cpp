@@ -12,6 +12,11 @@
 //   batching   1 robot vs 8 robots: throughput ratio and p50 ratio.
 //   isolation  1 robot alone vs 1 robot while --qa-clients clients keep the server saturated with
 //              batch QA: navigation p99 ratio.
+//   security   the cost of DDS Security (docs/security.md): a second server (domain + 1) started with
+//              --security-dir KEYS/server, one robot with identity KEYS/bench; rounds of one robot
+//              on the open server, then one on the secure server, alternating (--security-rounds):
+//              step p50 / p99 and transport overhead (round trip - server time) for each. KEYS
+//              (--security-keys) from scripts/dds-security-keys KEYS --robots bench --admin ops.
 // Per stage (from the server's StageTimings in every reply): transport (= end to end - total),
 // queue, decode_input (image decoding), memory (TSDF + map: spatial update), prefill, decode.
 #include "insightmap/clients/client.hpp"
@@ -59,6 +64,9 @@ struct Options {
   double max_seconds = 60.0;  // per run
   std::string out_dir = "bench-out";
   int timeout_ms = 30000;
+  std::string security_keys;  // keystore for the security phase
+  int security_rounds = 3;
+  std::string security_dir;   // every client's identity folder ("" = the open domain)
 };
 
 struct Sample {
@@ -111,6 +119,7 @@ ic::ClientOptions client_options(const Options& o, const std::string& name) {
   co.name = name;
   co.timeout = std::chrono::milliseconds(o.timeout_ms);
   co.retries = 0;  // a benchmark reports losses instead of hiding them
+  co.security_dir = o.security_dir;
   return co;
 }
 
@@ -368,7 +377,7 @@ int main(int argc, char** argv) {
   app.add_option("--checkpoint", o.checkpoint, "checkpoint for the started server");
   app.add_option("--server-arg", o.server_args, "extra argument for the started server (repeatable)");
   app.add_option("--server-log", o.server_log, "file for the started server's stderr (default: <out>/server.log)");
-  app.add_option("--phases", o.phases, "comma list: sweep, open, transport, batching, isolation");
+  app.add_option("--phases", o.phases, "comma list: sweep, open, transport, batching, isolation, security");
   app.add_option("--concurrency", o.concurrency, "robots per sweep run, comma list");
   app.add_option("--steps", o.steps, "observe_act steps per robot per run (bounded mode)")->check(CLI::Range(1, 100000));
   app.add_option("--width", o.width, "frame width for sweep/open/batching/isolation")->check(CLI::Range(16, 1024));
@@ -382,6 +391,10 @@ int main(int argc, char** argv) {
   app.add_option("--max-seconds", o.max_seconds, "time limit per run")->check(CLI::PositiveNumber);
   app.add_option("--timeout-ms", o.timeout_ms, "per-request timeout")->check(CLI::PositiveNumber);
   app.add_option("--out", o.out_dir, "output directory: bench.json, bench.md, bench_latency.png");
+  app.add_option("--security-keys", o.security_keys,
+                 "security phase: keystore of scripts/dds-security-keys with a robot identity 'bench'");
+  app.add_option("--security-rounds", o.security_rounds, "security phase: alternating off/on rounds of --steps")
+      ->check(CLI::Range(1, 100));
   CLI11_PARSE(app, argc, argv);
   try {
     if (o.endpoint != "nav" && o.endpoint != "qa") throw std::invalid_argument("endpoint: '" + o.endpoint + "' (nav, qa)");
@@ -390,22 +403,28 @@ int main(int argc, char** argv) {
       std::stringstream ss(o.phases);
       std::string t;
       while (std::getline(ss, t, ','))
-        if (t == "sweep" || t == "open" || t == "transport" || t == "batching" || t == "isolation") phases.push_back(t);
-        else throw std::invalid_argument("phases: unknown '" + t + "' (sweep, open, transport, batching, isolation)");
+        if (t == "sweep" || t == "open" || t == "transport" || t == "batching" || t == "isolation" || t == "security")
+          phases.push_back(t);
+        else
+          throw std::invalid_argument("phases: unknown '" + t + "' (sweep, open, transport, batching, isolation, security)");
     }
+    if (std::find(phases.begin(), phases.end(), "security") != phases.end() && o.security_keys.empty())
+      throw std::invalid_argument("phases: security needs --security-keys DIR");
     auto want = [&](const char* n) { return std::find(phases.begin(), phases.end(), n) != phases.end(); };
     const auto sweep = parse_int_list(o.concurrency, "concurrency");
     std::filesystem::create_directories(o.out_dir);
 
-    std::unique_ptr<ic::ChildProcess> server;
-    if (!o.connect_only) {
-      std::vector<std::string> args{"--domain", std::to_string(o.domain), "--qos", o.qos, "--metrics-port", "-1",
+    const auto start_server = [&](int domain, const std::vector<std::string>& more, const std::string& log) {
+      std::vector<std::string> args{"--domain", std::to_string(domain), "--qos", o.qos, "--metrics-port", "-1",
                                     "--log-level", "warn", "--exit-after-idle", "600"};
       if (!o.checkpoint.empty()) args.insert(args.end(), {"--checkpoint", o.checkpoint});
       args.insert(args.end(), o.server_args.begin(), o.server_args.end());
-      server = std::make_unique<ic::ChildProcess>(o.server_binary.empty() ? ic::default_server_binary() : o.server_binary,
-                                                  args, o.server_log.empty() ? o.out_dir + "/server.log" : o.server_log);
-    }
+      args.insert(args.end(), more.begin(), more.end());
+      return std::make_unique<ic::ChildProcess>(o.server_binary.empty() ? ic::default_server_binary() : o.server_binary,
+                                                args, log);
+    };
+    std::unique_ptr<ic::ChildProcess> server, secure_server;
+    if (!o.connect_only) server = start_server(o.domain, {}, o.server_log.empty() ? o.out_dir + "/server.log" : o.server_log);
     ic::Client control(client_options(o, "bench-control"));
     ic::ServerInfo info;
     {
@@ -462,6 +481,61 @@ int main(int argc, char** argv) {
             {"frame_bytes", fs.frames.front().rgb().data().size() + fs.frames.front().depth().data().size()}};
       }
       derived["transport"] = t;
+    }
+    if (want("security")) {
+      // The same server binary, config and frames with DDS Security on (domain + 1), one robot each,
+      // in alternating rounds so both see the same machine load.
+      Options so = o;
+      so.domain = o.domain + 1;
+      so.security_dir = o.security_keys + "/bench";
+      if (!o.connect_only)
+        secure_server = start_server(so.domain, {"--security-dir", o.security_keys + "/server"},
+                                     o.out_dir + "/server-secure.log");
+      {
+        ic::Client probe(client_options(so, "bench-secure-control"));
+        const auto deadline = Clock::now() + std::chrono::seconds(120);
+        for (;;) {
+          if (secure_server && !secure_server->running())
+            throw std::runtime_error("the secure server exited (see " + o.out_dir + "/server-secure.log)");
+          try {
+            probe.connect();
+            if (probe.status().health() == wire::READY) break;
+          } catch (const ic::TimeoutError&) {
+          }
+          if (Clock::now() > deadline) throw std::runtime_error("no READY secure server on domain " + std::to_string(so.domain));
+          std::this_thread::sleep_for(std::chrono::milliseconds(200));
+        }
+      }
+      RunResult off, on;
+      off.name = "security_off", on.name = "security_on";
+      off.endpoint = on.endpoint = "nav";
+      off.concurrency = on.concurrency = 1;
+      for (int round = 0; round < o.security_rounds; ++round) {
+        for (auto* side : {&off, &on}) {
+          RunResult r = closed_loop(side == &on ? so : o, frames, 1, side->name);
+          side->samples.insert(side->samples.end(), r.samples.begin(), r.samples.end());
+          side->seconds += r.seconds;
+          side->errors += r.errors;
+          if (side->first_error.empty()) side->first_error = r.first_error;
+        }
+      }
+      const auto a = record(std::move(off));
+      const auto b = record(std::move(on));
+      json sec = json::object();
+      for (const auto i : {a, b}) {
+        std::vector<double> diff;
+        for (const auto& smp : runs[i].samples) diff.push_back(smp.e2e_ms - smp.t.total_ms());
+        const auto d = ic::summarize(diff);
+        sec[runs[i].name] = {{"step_p50_ms", p(runs[i], 50)}, {"step_p99_ms", p(runs[i], 99)},
+                             {"transport_p50_ms", d.p50}, {"transport_p99_ms", d.p99},
+                             {"n", runs[i].samples.size()}, {"errors", runs[i].errors}};
+      }
+      sec["step_p50_ratio"] = ratio(p(runs[b], 50), p(runs[a], 50));
+      sec["step_p99_ratio"] = ratio(p(runs[b], 99), p(runs[a], 99));
+      sec["rounds"] = o.security_rounds;
+      derived["security"] = sec;
+      hist.push_back({"nav, security off", e2e_of(runs[a])});
+      hist.push_back({"nav, security on", e2e_of(runs[b])});
     }
     if (want("batching")) {
       const auto a = record(closed_loop(o, frames, 1, "batching_1"));
@@ -522,8 +596,9 @@ int main(int argc, char** argv) {
     ic::write_histogram_png(hist, "insightmapd end-to-end latency (" + info.model.name() + ")",
                             o.out_dir + "/bench_latency.png");
     std::printf("%s\nwrote %s/bench.json, bench.md, bench_latency.png\n", derived.dump(2).c_str(), o.out_dir.c_str());
-    if (server) {
-      const int code = server->stop();
+    for (auto* srv : {&server, &secure_server}) {
+      if (!*srv) continue;
+      const int code = (*srv)->stop();
       if (code != 0) std::fprintf(stderr, "insightmap-bench: the server exited with %d\n", code);
     }
   } catch (const std::exception& e) {
