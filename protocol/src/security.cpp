@@ -29,6 +29,7 @@ struct KeyFree { void operator()(EVP_PKEY* k) const { EVP_PKEY_free(k); } };
 struct StoreFree { void operator()(X509_STORE* s) const { X509_STORE_free(s); } };
 struct CtxFree { void operator()(X509_STORE_CTX* c) const { X509_STORE_CTX_free(c); } };
 struct Pkcs7Free { void operator()(PKCS7* p) const { PKCS7_free(p); } };
+struct CrlFree { void operator()(X509_CRL* c) const { X509_CRL_free(c); } };
 using Bio = std::unique_ptr<BIO, BioFree>;
 using Cert = std::unique_ptr<X509, X509Free>;
 
@@ -143,6 +144,22 @@ SecurityIdentity load_security_identity(const std::string& dir_in) {
   }
   verify_signed_document(id.governance, permissions_ca.get(), id.permissions_ca);
   verify_signed_document(id.permissions, permissions_ca.get(), id.permissions_ca);
+  const std::string crl_path = file("identity_crl.pem");
+  if (fs::exists(crl_path, ec)) {
+    const std::string pem = read_file(crl_path);
+    Bio bio = memory_bio(pem);
+    std::unique_ptr<X509_CRL, CrlFree> crl(PEM_read_bio_X509_CRL(bio.get(), nullptr, nullptr, nullptr));
+    if (!crl) fail(crl_path, "is not a PEM CRL (" + openssl_error() + ")");
+    if (X509_CRL_verify(crl.get(), X509_get0_pubkey(identity_ca.get())) != 1)
+      fail(crl_path, "is not signed by " + id.identity_ca);
+    // With a CRL, Fast DDS refuses every peer once it is past its next update.
+    if (X509_CRL_get0_nextUpdate(crl.get()) && X509_cmp_current_time(X509_CRL_get0_nextUpdate(crl.get())) < 0)
+      fail(crl_path, "has expired (run scripts/dds-security-keys again to renew it)");
+    X509_REVOKED* revoked = nullptr;
+    if (X509_CRL_get0_by_cert(crl.get(), &revoked, cert.get()) == 1)
+      fail(id.certificate, "is revoked (" + crl_path + ")");
+    id.crl = crl_path;
+  }
   return id;
 }
 
@@ -153,6 +170,7 @@ void add_security_properties(const SecurityIdentity& id, eprosima::fastrtps::rtp
   p.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_ca", uri(id.identity_ca));
   p.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_certificate", uri(id.certificate));
   p.emplace_back("dds.sec.auth.builtin.PKI-DH.private_key", uri(id.private_key));
+  if (!id.crl.empty()) p.emplace_back("dds.sec.auth.builtin.PKI-DH.identity_crl", uri(id.crl));
   p.emplace_back("dds.sec.access.plugin", "builtin.Access-Permissions");
   p.emplace_back("dds.sec.access.builtin.Access-Permissions.permissions_ca", uri(id.permissions_ca));
   p.emplace_back("dds.sec.access.builtin.Access-Permissions.governance", uri(id.governance));

@@ -1,7 +1,7 @@
 // Live checks of DDS Security (issue 19, docs/security.md) on loopback: keys from
 // scripts/dds-security-keys, insightmapd-testengine with --security-dir, clients with their
 // identity folders. Domains 140 (secure server), 141 (the open-domain control of the capture),
-// 142 (start-up failures; nothing starts). Each check is named after the issue's list (a)-(g).
+// 142 (start-up failures; nothing starts), 143 (a server whose keystore revoked robotB). Each check is named after the issue's list (a)-(g).
 #include "insightmap/clients/client.hpp"
 #include "insightmap/clients/process.hpp"
 #include "insightmap/protocol/dds.hpp"
@@ -43,6 +43,7 @@ namespace {
 constexpr int kDomain = 140;
 constexpr int kOpenDomain = 141;
 constexpr int kFailDomain = 142;
+constexpr int kRevokedDomain = 143;
 // How long a refused participant is given to receive something it must not (the issue's 5 s).
 constexpr auto kDenyWindow = 5s;
 
@@ -540,4 +541,34 @@ TEST_F(Security, WireHoldsNoPlaintextInstruction) {
   EXPECT_EQ(open_server.stop(), 0);
   EXPECT_NE(read_text(log).find("\"domain_open\""), std::string::npos) << "no start-up warning that the domain is open";
   std::cout << "[security] captured " << secure->size() << " bytes encrypted, " << open->size() << " bytes open\n";
+}
+
+// Revocation: after `--revoke robotB` every folder carries the identity CA's CRL; a server started
+// with it refuses robotB's (unchanged, still unexpired) certificate while robotA works, and
+// robotB's own folder from the new keystore says it is revoked.
+TEST_F(Security, RevokedCertificateMatchesNothing) {
+  const std::string revoked_keys = (root_ / "revoked-keys").string();
+  fs::copy(keys_, revoked_keys, fs::copy_options::recursive);
+  const auto made = run_command(std::string(INSIGHTMAP_SOURCE_DIR) + "/scripts/dds-security-keys " + revoked_keys +
+                                " --robots robotA,robotB --admin ops --revoke robotB");
+  ASSERT_EQ(made.code, 0) << made.output;
+  ASSERT_TRUE(fs::exists(revoked_keys + "/server/identity_crl.pem"));
+  try {
+    ip::load_security_identity(revoked_keys + "/robotB");
+    FAIL() << "a revoked identity loads";
+  } catch (const ip::SecurityError& e) {
+    EXPECT_NE(std::string(e.what()).find("cert.pem: is revoked"), std::string::npos) << e.what();
+  }
+  const std::string log = (root_ / "revoked-server.log").string();
+  ic::ChildProcess server(INSIGHTMAP_CLIENTS_SERVER, server_args(kRevokedDomain, {"--security-dir", revoked_keys + "/server"}),
+                          log);
+  ic::Client a(opts(kRevokedDomain, "robotA-crl", revoked_keys + "/robotA"));
+  wait_ready(a, server);
+  // robotB's folder from before the revocation: no CRL of its own, the same certificate.
+  auto o = opts(kRevokedDomain, "robotB-revoked", dir("robotB"));
+  o.discovery_timeout = std::chrono::duration_cast<std::chrono::milliseconds>(kDenyWindow);
+  ic::Client b(o);
+  EXPECT_THROW(b.connect(), ic::TimeoutError) << "a revoked certificate matched the server";
+  EXPECT_EQ(a.status().health(), wire::READY) << "robotA is still served";
+  EXPECT_EQ(server.stop(), 0) << read_text(log);
 }

@@ -32,17 +32,20 @@ struct SecurityIdentity {
   std::string role;  // identity.json "role": server | robot | admin
   std::string identity_ca, certificate, private_key;       // identity_ca.cert.pem, cert.pem, key.pem
   std::string permissions_ca, governance, permissions;     // permissions_ca.cert.pem, governance.p7s, permissions.p7s
+  std::string crl;  // identity_crl.pem when the folder has one (after --revoke), else ""
 };
 
 // Reads DIR/identity.json and checks every file before Fast DDS sees it (Fast DDS only logs why a
 // secure participant could not be created): both CA certificates parse and are valid now; cert.pem
 // is valid now, verifies against identity_ca and belongs to key.pem; governance.p7s and
-// permissions.p7s are S/MIME documents signed by permissions_ca. Throws SecurityError naming the
-// first bad file and why.
+// permissions.p7s are S/MIME documents signed by permissions_ca; identity_crl.pem, when present, is
+// a CRL signed by identity_ca that does not list cert.pem. Throws SecurityError naming the first bad
+// file and why.
 SecurityIdentity load_security_identity(const std::string& dir);
 
 // Adds the dds.sec.* properties of `id` (file:// URIs of its files; builtin.PKI-DH,
-// builtin.Access-Permissions, builtin.AES-GCM-GMAC) to a participant's property policy.
+// builtin.Access-Permissions, builtin.AES-GCM-GMAC; the CRL when there is one, so that peers with a
+// revoked certificate fail authentication) to a participant's property policy.
 void add_security_properties(const SecurityIdentity& id, eprosima::fastrtps::rtps::PropertyPolicy& properties);
 
 // The client identities the server serves: the server folder's access.json
