@@ -11,3 +11,5 @@ add_subdirectory(train)
 add_subdirectory(server)
 add_subdirectory(clients)
 add_subdirectory(security)
+# Fuzz targets: replayed over their corpus as unit tests; fuzzed under label fuzz (scripts/run-fuzz).
+add_subdirectory(fuzz)

@@ -4,10 +4,14 @@
 #include <nlohmann/json.hpp>
 #include <zlib.h>
 
+#include <cmath>
+#include <cstdint>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <sstream>
 #include <stdexcept>
+#include <type_traits>
 
 namespace insightmap::data {
 
@@ -28,11 +32,45 @@ json parse_file(const std::string& path) {
   }
 }
 
+// Whether a JSON value is a whole number within Int's range (true for a non-number, whose
+// get<>() reports the wrong type). nlohmann's get<int>() of 1e300 is a static_cast out of range
+// (undefined behaviour), and of 3.7 silently 3, so integer fields are checked first.
+template <class Int>
+bool fits_integer(const json& v) {
+  constexpr auto lo = std::numeric_limits<Int>::min();
+  constexpr auto hi = std::numeric_limits<Int>::max();
+  if (v.is_number_unsigned()) return v.get<std::uint64_t>() <= static_cast<std::uint64_t>(hi);
+  if (v.is_number_integer()) {
+    if constexpr (sizeof(Int) < sizeof(std::int64_t)) {
+      const std::int64_t i = v.get<std::int64_t>();
+      return i >= lo && i <= hi;
+    }
+    return true;
+  }
+  if (v.is_number_float()) {
+    const double d = v.get<double>();  // -lo is 2^(bits-1) exactly, hi as a double may round up to it
+    return d == std::floor(d) && d >= static_cast<double>(lo) && d < -static_cast<double>(lo);
+  }
+  return true;
+}
+
+template <class Int>
+void check_integer(const json& v, const char* key, const std::string& where) {
+  if (!fits_integer<Int>(v))
+    throw std::runtime_error(where + ": field \"" + key + "\" holds " + v.dump() + ", not an integer in [" +
+                             std::to_string(std::numeric_limits<Int>::min()) + ", " +
+                             std::to_string(std::numeric_limits<Int>::max()) + "]");
+}
+
 // Typed field access with the file, item and field in the message.
 template <class T>
 T get(const json& item, const char* key, const std::string& where) {
   auto it = item.find(key);
   if (it == item.end()) throw std::runtime_error(where + ": missing field \"" + key + "\"");
+  if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) check_integer<T>(*it, key, where);
+  if constexpr (std::is_same_v<T, std::vector<int>>)
+    if (it->is_array())
+      for (const json& v : *it) check_integer<int>(v, key, where);
   try {
     return it->get<T>();
   } catch (const json::exception&) {
@@ -44,7 +82,10 @@ T get(const json& item, const char* key, const std::string& where) {
 int int_field(const json& item, const char* key, const std::string& where) {
   auto it = item.find(key);
   if (it == item.end()) throw std::runtime_error(where + ": missing field \"" + key + "\"");
-  if (it->is_number_integer()) return it->get<int>();
+  if (it->is_number_integer()) {
+    check_integer<int>(*it, key, where);
+    return it->get<int>();
+  }
   if (it->is_string()) {
     const std::string s = it->get<std::string>();
     std::size_t pos = 0;

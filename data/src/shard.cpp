@@ -110,6 +110,13 @@ Eigen::Isometry3f pose_of(const json& j, const std::string& what) {
   return T;
 }
 
+// A record's id for an error message; "?" when it has none, or not as a string (m.value() would
+// throw a json type_error from inside the handler that reports the first error).
+std::string id_of(const json& m) {
+  const auto it = m.find("id");
+  return it != m.end() && it->is_string() ? it->get<std::string>() : "?";
+}
+
 const json& field(const json& j, const char* key) {
   auto it = j.find(key);
   if (it == j.end()) throw std::runtime_error(std::string("record has no field '") + key + "'");
@@ -213,9 +220,9 @@ Example decode_example(const RawRecord& rec) {
     if (field(m, "has_target_map").get<bool>()) ex.target_map = decode_png(blob("target_map"), "target_map");
     ex.meta = field(m, "meta");
   } catch (const json::exception& e) {
-    throw std::runtime_error("malformed record '" + m.value("id", std::string("?")) + "': " + e.what());
+    throw std::runtime_error("malformed record '" + id_of(m) + "': " + e.what());
   } catch (const std::invalid_argument& e) {
-    throw std::runtime_error("malformed record '" + m.value("id", std::string("?")) + "': " + e.what());
+    throw std::runtime_error("malformed record '" + id_of(m) + "': " + e.what());
   }
   return ex;
 }
@@ -331,6 +338,8 @@ RawRecord parse_record(const std::vector<std::uint8_t>& bytes, const std::string
     throw std::runtime_error(where + ": bad JSON: " + e.what());
   }
   const json* names = rec.meta.contains("blobs") ? &rec.meta["blobs"] : nullptr;
+  if (names && !names->is_array())
+    throw std::runtime_error(where + ": field \"blobs\" is " + names->type_name() + ", not an array");
   for (std::uint32_t b = 0; b < h.num_blobs; ++b) {
     const std::uint64_t n = get_u64(bytes.data() + 16 + 8 * b);
     // n is untrusted: compare against what is left (pos <= size here), never pos + n (it wraps).
@@ -340,8 +349,17 @@ RawRecord parse_record(const std::vector<std::uint8_t>& bytes, const std::string
     rec.blobs.emplace_back(bytes.begin() + static_cast<std::ptrdiff_t>(pos),
                            bytes.begin() + static_cast<std::ptrdiff_t>(pos + n));
     pos += n;
-    rec.blob_names.push_back(names && b < names->size() ? (*names)[b].value("name", std::to_string(b))
-                                                        : std::to_string(b));
+    std::string name = std::to_string(b);
+    if (names && b < names->size()) {
+      const json& entry = (*names)[b];
+      if (!entry.is_object())
+        throw std::runtime_error(where + ": blobs[" + std::to_string(b) + "] is " + entry.type_name() + ", not an object");
+      if (entry.contains("name") && !entry["name"].is_string())
+        throw std::runtime_error(where + ": blobs[" + std::to_string(b) + "].name is " + entry["name"].type_name() +
+                                 ", not a string");
+      name = entry.value("name", name);
+    }
+    rec.blob_names.push_back(std::move(name));
   }
   return rec;
 }
@@ -441,6 +459,14 @@ std::size_t stream_shard(const std::string& path, const std::function<void(const
     if (!in.read(reinterpret_cast<char*>(bytes.data()), 16)) break;
     if (std::memcmp(bytes.data(), kRecordMagic, 4) != 0) break;  // index or garbage: records ended
     const RecordHead h = parse_head(bytes.data(), path);
+    // num_blobs is untrusted too: its table of sizes must fit in the file before it is allocated.
+    const std::uint64_t table_at = static_cast<std::uint64_t>(in.tellg());
+    if (8ull * h.num_blobs > file_size - table_at) {
+      if (count == 0) break;  // a shard still being written may end inside its last record
+      throw std::runtime_error(path + " record " + std::to_string(n) + ": declares " + std::to_string(h.num_blobs) +
+                               " blobs, whose sizes alone need " + std::to_string(8ull * h.num_blobs) +
+                               " bytes; the file has " + std::to_string(file_size - table_at) + " left");
+    }
     bytes.resize(16 + 8ull * h.num_blobs);
     if (!in.read(reinterpret_cast<char*>(bytes.data() + 16), 8ll * h.num_blobs)) break;
     // The sizes are untrusted: their sum may overflow, and it must fit in what the file still

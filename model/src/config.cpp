@@ -1,14 +1,38 @@
 #include "insightmap/model/config.hpp"
 
+#include <cmath>
+#include <cstdint>
 #include <fstream>
+#include <type_traits>
 
 namespace insightmap::model {
 
 namespace {
 
+// Whether an integer field's value is a whole number in int's range: get<int>() of 1e300 is a
+// static_cast out of range (undefined behaviour), and of 2.5 silently 2.
+bool is_int(const nlohmann::json& v) {
+  if (v.is_number_unsigned()) return v.get<std::uint64_t>() <= static_cast<std::uint64_t>(INT32_MAX);
+  if (v.is_number_integer()) return v.get<std::int64_t>() >= INT32_MIN && v.get<std::int64_t>() <= INT32_MAX;
+  if (v.is_number_float()) {
+    const double d = v.get<double>();
+    return d == std::floor(d) && d >= INT32_MIN && d <= INT32_MAX;
+  }
+  return true;  // not a number: get<int>() reports the wrong type below
+}
+
 template <class T>
 T field(const nlohmann::json& j, const char* section, const char* key) {
   if (!j.contains(key)) throw ConfigError(std::string("config: ") + section + "." + key + " is missing");
+  const auto& v = j.at(key);
+  bool in_range = true;
+  if constexpr (std::is_same_v<T, int>) in_range = is_int(v);
+  if constexpr (std::is_same_v<T, std::vector<int>>)
+    if (v.is_array())
+      for (const auto& e : v) in_range = in_range && is_int(e);
+  if (!in_range)
+    throw ConfigError(std::string("config: ") + section + "." + key + " = " + v.dump() + " is not an integer in [" +
+                      std::to_string(INT32_MIN) + ", " + std::to_string(INT32_MAX) + "]");
   try {
     return j.at(key).get<T>();
   } catch (const std::exception&) {
@@ -85,11 +109,14 @@ BagelConfig BagelConfig::from_json(const nlohmann::json& j) {
   positive(c.vae.ch, "vae_config.ch");
   positive(c.vae.z_channels, "vae_config.z_channels");
   if (c.vae.ch_mult.empty()) throw ConfigError("config: vae_config.ch_mult is empty");
+  // downsample() is 2^(len(ch_mult) - 1), an int.
+  if (c.vae.ch_mult.size() > 16)
+    throw ConfigError("config: vae_config.ch_mult has " + std::to_string(c.vae.ch_mult.size()) + " levels; at most 16");
   for (int m : c.vae.ch_mult)
-    if (m <= 0 || (c.vae.ch * m) % 32)
-      throw ConfigError("config: vae_config ch*ch_mult = " + std::to_string(c.vae.ch * m) +
+    if (m <= 0 || (static_cast<long long>(c.vae.ch) * m) % 32)  // 64-bit: ch * m may overflow int
+      throw ConfigError("config: vae_config ch*ch_mult = " + std::to_string(static_cast<long long>(c.vae.ch) * m) +
                         " must be a positive multiple of 32 (GroupNorm has 32 groups)");
-  if (a.contains("downsample") && a.at("downsample").get<int>() != c.vae.downsample())
+  if (a.contains("downsample") && field<int>(a, "vae_config", "downsample") != c.vae.downsample())
     throw ConfigError("config: vae_config.downsample disagrees with 2^(len(ch_mult)-1)");
 
   c.latent_patch_size = field<int>(j, "top level", "latent_patch_size");

@@ -138,7 +138,8 @@ SafetensorsFile SafetensorsFile::open(const std::string& path) {
           if (s.is_string()) f.metadata_[k] = s.get<std::string>();
       continue;
     }
-    auto tfail = [&](const std::string& why) { return fail("tensor '" + name + "': " + why); };
+    // Captured through an init-capture: clang before 16 cannot capture a structured binding.
+    auto tfail = [&, &tensor = name](const std::string& why) { return fail("tensor '" + tensor + "': " + why); };
     if (!v.is_object() || !v.contains("dtype") || !v.contains("shape") || !v.contains("data_offsets"))
       throw tfail("entry needs dtype, shape and data_offsets");
     TensorInfo info;
@@ -206,7 +207,8 @@ void SafetensorsFile::read_f32(const std::string& name, float* out, const Shape&
   const auto* p = static_cast<const uint8_t*>(map_) + t.offset;
   const size_t n = static_cast<size_t>(numel(t.shape));
   switch (t.dtype) {
-    case DType::F32: std::memcpy(out, p, n * 4); break;
+    // An empty tensor (a 0 in its shape) copies nothing, and `out` may then be null (memcpy's UB).
+    case DType::F32: if (n) std::memcpy(out, p, n * 4); break;
     case DType::F16:
       for (size_t i = 0; i < n; ++i) {
         uint16_t h;
@@ -251,7 +253,7 @@ std::vector<int64_t> SafetensorsFile::i64(const std::string& name) const {
   const size_t n = static_cast<size_t>(numel(t.shape));
   std::vector<int64_t> out(n);
   if (t.dtype == DType::I64) {
-    std::memcpy(out.data(), p, n * 8);
+    if (n) std::memcpy(out.data(), p, n * 8);  // empty: out.data() may be null
   } else if (t.dtype == DType::I32) {
     for (size_t i = 0; i < n; ++i) {
       int32_t v;

@@ -2,18 +2,45 @@
 
 #include "insightmap/data/corpus.hpp"
 
+#include <cmath>
+#include <cstdint>
 #include <fstream>
+#include <limits>
 #include <set>
 #include <sstream>
 #include <stdexcept>
+#include <type_traits>
 
 namespace insightmap::server {
 
 namespace {
 
+// Whether `v` can become an integer T unchanged: get<int>() of 1e10 is a static_cast out of range
+// (undefined behaviour), of 2.5 silently 2, and of -1 for an unsigned field a huge number.
+template <typename T>
+bool fits_integer(const nlohmann::json& v) {
+  using L = std::numeric_limits<T>;
+  if (v.is_number_unsigned()) return v.get<std::uint64_t>() <= static_cast<std::uint64_t>(L::max());
+  if (v.is_number_integer()) {
+    const std::int64_t i = v.get<std::int64_t>();
+    return i >= 0 ? static_cast<std::uint64_t>(i) <= static_cast<std::uint64_t>(L::max())
+                  : (std::is_signed_v<T> && i >= static_cast<std::int64_t>(L::min()));
+  }
+  if (v.is_number_float()) {
+    const double d = v.get<double>();  // 2^digits is exact, L::max() as a double may round up to it
+    return d == std::floor(d) && d >= static_cast<double>(L::min()) && d < std::ldexp(1.0, L::digits);
+  }
+  return true;  // not a number: get<T>() reports the wrong type
+}
+
 template <typename T>
 void take(const nlohmann::json& j, const char* key, T& out, const std::string& where) {
   if (!j.contains(key)) return;
+  if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>)
+    if (!fits_integer<T>(j.at(key)))
+      throw std::invalid_argument(where + key + ": " + j.at(key).dump() + " is not an integer in [" +
+                                  std::to_string(std::numeric_limits<T>::min()) + ", " +
+                                  std::to_string(std::numeric_limits<T>::max()) + "]");
   try {
     out = j.at(key).get<T>();
   } catch (const std::exception& e) {

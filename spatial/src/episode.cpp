@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <random>
 #include <sstream>
@@ -119,6 +120,29 @@ std::string route_instruction(const Scene& scene, const std::vector<Eigen::Vecto
   text += std::string(" and ") + kStop[(variant / 3) % 3] + " " + target + ".";
   return text;
 }
+
+// An integer field, checked first: nlohmann's get<int>() of 1e300 is a static_cast out of range
+// (undefined behaviour), and of 2.5 silently 2.
+template <class Int>
+Int whole_number(const nlohmann::json& v, const char* what) {
+  constexpr auto lo = std::numeric_limits<Int>::min();
+  constexpr auto hi = std::numeric_limits<Int>::max();
+  bool ok = false;
+  if (v.is_number_unsigned()) {
+    ok = v.get<std::uint64_t>() <= static_cast<std::uint64_t>(hi);
+  } else if (v.is_number_integer()) {
+    ok = true;
+    if constexpr (sizeof(Int) < sizeof(std::int64_t)) ok = v.get<std::int64_t>() >= lo && v.get<std::int64_t>() <= hi;
+  } else if (v.is_number_float()) {
+    const double d = v.get<double>();  // -lo is 2^(bits-1) exactly; hi as a double may round up to it
+    ok = d == std::floor(d) && d >= static_cast<double>(lo) && d < -static_cast<double>(lo);
+  }
+  if (!ok)
+    throw std::runtime_error(std::string(what) + " = " + v.dump() + " is not an integer in [" + std::to_string(lo) +
+                             ", " + std::to_string(hi) + "]");
+  return v.is_number_float() ? static_cast<Int>(v.get<double>()) : v.get<Int>();
+}
+
 }  // namespace
 
 Eigen::Vector3f habitat_from_world(const Eigen::Vector3f& p) { return {p.x(), p.z(), -p.y()}; }
@@ -149,8 +173,8 @@ std::vector<Episode> read_episodes(const std::string& path) {
     try {
       Episode ep;
       const auto& id = e.at("episode_id");
-      ep.episode_id = id.is_string() ? id.get<std::string>() : std::to_string(id.get<long long>());
-      ep.trajectory_id = e.value("trajectory_id", 0);
+      ep.episode_id = id.is_string() ? id.get<std::string>() : std::to_string(whole_number<long long>(id, "episode_id"));
+      ep.trajectory_id = e.contains("trajectory_id") ? whole_number<int>(e.at("trajectory_id"), "trajectory_id") : 0;
       ep.scene_id = e.at("scene_id").get<std::string>();
       ep.start_position = world_from_habitat(vec3(e.at("start_position"), "start_position"));
       const auto& r = e.at("start_rotation");
@@ -171,7 +195,11 @@ std::vector<Episode> read_episodes(const std::string& path) {
       if (e.contains("info")) ep.geodesic_distance = e.at("info").value("geodesic_distance", 0.0f);
       const auto& ins = e.at("instruction");
       ep.instruction_text = ins.at("instruction_text").get<std::string>();
-      if (ins.contains("instruction_tokens")) ep.instruction_tokens = ins.at("instruction_tokens").get<std::vector<int>>();
+      if (ins.contains("instruction_tokens")) {
+        const auto& tokens = ins.at("instruction_tokens");
+        if (!tokens.is_array()) throw std::runtime_error("instruction_tokens is not an array");
+        for (const auto& t : tokens) ep.instruction_tokens.push_back(whole_number<int>(t, "instruction_tokens[]"));
+      }
       out.push_back(std::move(ep));
     } catch (const std::exception& ex) {
       throw std::runtime_error("episodes '" + path + "': episode " + std::to_string(i) + ": " + ex.what());

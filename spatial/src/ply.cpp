@@ -194,6 +194,8 @@ void read_ply(const std::string& path, Scene& scene) {
   bool seen_vertex = false;
   for (const Element& e : elements) {
     if (e.name == "vertex") {
+      // A second vertex element would replace the vertices that earlier faces were checked against.
+      if (seen_vertex) throw std::runtime_error("PLY '" + path + "': more than one vertex element");
       seen_vertex = true;
       int ix = -1, iy = -1, iz = -1, ir = -1, ig = -1, ib = -1;
       for (int k = 0; k < static_cast<int>(e.props.size()); ++k) {
