@@ -1,6 +1,8 @@
 // Readers of R2R-CE / RxR-CE, ScanQA, SQA3D and ScanRefer files.
 #include "insightmap/data/public_formats.hpp"
 
+#include "insightmap/foundation/json_integer.hpp"
+
 #include <nlohmann/json.hpp>
 #include <zlib.h>
 
@@ -32,27 +34,7 @@ json parse_file(const std::string& path) {
   }
 }
 
-// Whether a JSON value is a whole number within Int's range (true for a non-number, whose
-// get<>() reports the wrong type). nlohmann's get<int>() of 1e300 is a static_cast out of range
-// (undefined behaviour), and of 3.7 silently 3, so integer fields are checked first.
-template <class Int>
-bool fits_integer(const json& v) {
-  constexpr auto lo = std::numeric_limits<Int>::min();
-  constexpr auto hi = std::numeric_limits<Int>::max();
-  if (v.is_number_unsigned()) return v.get<std::uint64_t>() <= static_cast<std::uint64_t>(hi);
-  if (v.is_number_integer()) {
-    if constexpr (sizeof(Int) < sizeof(std::int64_t)) {
-      const std::int64_t i = v.get<std::int64_t>();
-      return i >= lo && i <= hi;
-    }
-    return true;
-  }
-  if (v.is_number_float()) {
-    const double d = v.get<double>();  // -lo is 2^(bits-1) exactly, hi as a double may round up to it
-    return d == std::floor(d) && d >= static_cast<double>(lo) && d < -static_cast<double>(lo);
-  }
-  return true;
-}
+using foundation::fits_integer;
 
 template <class Int>
 void check_integer(const json& v, const char* key, const std::string& where) {

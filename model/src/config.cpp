@@ -1,5 +1,7 @@
 #include "insightmap/model/config.hpp"
 
+#include "insightmap/foundation/json_integer.hpp"
+
 #include <cmath>
 #include <cstdint>
 #include <fstream>
@@ -9,17 +11,7 @@ namespace insightmap::model {
 
 namespace {
 
-// Whether an integer field's value is a whole number in int's range: get<int>() of 1e300 is a
-// static_cast out of range (undefined behaviour), and of 2.5 silently 2.
-bool is_int(const nlohmann::json& v) {
-  if (v.is_number_unsigned()) return v.get<std::uint64_t>() <= static_cast<std::uint64_t>(INT32_MAX);
-  if (v.is_number_integer()) return v.get<std::int64_t>() >= INT32_MIN && v.get<std::int64_t>() <= INT32_MAX;
-  if (v.is_number_float()) {
-    const double d = v.get<double>();
-    return d == std::floor(d) && d >= INT32_MIN && d <= INT32_MAX;
-  }
-  return true;  // not a number: get<int>() reports the wrong type below
-}
+bool is_int(const nlohmann::json& v) { return foundation::fits_integer<int>(v); }
 
 template <class T>
 T field(const nlohmann::json& j, const char* section, const char* key) {

@@ -1,6 +1,7 @@
 #include "insightmap/server/config.hpp"
 
 #include "insightmap/data/corpus.hpp"
+#include "insightmap/foundation/json_integer.hpp"
 
 #include <cmath>
 #include <cstdint>
@@ -15,23 +16,7 @@ namespace insightmap::server {
 
 namespace {
 
-// Whether `v` can become an integer T unchanged: get<int>() of 1e10 is a static_cast out of range
-// (undefined behaviour), of 2.5 silently 2, and of -1 for an unsigned field a huge number.
-template <typename T>
-bool fits_integer(const nlohmann::json& v) {
-  using L = std::numeric_limits<T>;
-  if (v.is_number_unsigned()) return v.get<std::uint64_t>() <= static_cast<std::uint64_t>(L::max());
-  if (v.is_number_integer()) {
-    const std::int64_t i = v.get<std::int64_t>();
-    return i >= 0 ? static_cast<std::uint64_t>(i) <= static_cast<std::uint64_t>(L::max())
-                  : (std::is_signed_v<T> && i >= static_cast<std::int64_t>(L::min()));
-  }
-  if (v.is_number_float()) {
-    const double d = v.get<double>();  // 2^digits is exact, L::max() as a double may round up to it
-    return d == std::floor(d) && d >= static_cast<double>(L::min()) && d < std::ldexp(1.0, L::digits);
-  }
-  return true;  // not a number: get<T>() reports the wrong type
-}
+using foundation::fits_integer;
 
 template <typename T>
 void take(const nlohmann::json& j, const char* key, T& out, const std::string& where) {

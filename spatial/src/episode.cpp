@@ -1,5 +1,7 @@
 #include "insightmap/spatial/episode.hpp"
 
+#include "insightmap/foundation/json_integer.hpp"
+
 #include <nlohmann/json.hpp>
 #include <zlib.h>
 
@@ -127,16 +129,7 @@ template <class Int>
 Int whole_number(const nlohmann::json& v, const char* what) {
   constexpr auto lo = std::numeric_limits<Int>::min();
   constexpr auto hi = std::numeric_limits<Int>::max();
-  bool ok = false;
-  if (v.is_number_unsigned()) {
-    ok = v.get<std::uint64_t>() <= static_cast<std::uint64_t>(hi);
-  } else if (v.is_number_integer()) {
-    ok = true;
-    if constexpr (sizeof(Int) < sizeof(std::int64_t)) ok = v.get<std::int64_t>() >= lo && v.get<std::int64_t>() <= hi;
-  } else if (v.is_number_float()) {
-    const double d = v.get<double>();  // -lo is 2^(bits-1) exactly; hi as a double may round up to it
-    ok = d == std::floor(d) && d >= static_cast<double>(lo) && d < -static_cast<double>(lo);
-  }
+  const bool ok = foundation::fits_integer<Int>(v) && v.is_number();
   if (!ok)
     throw std::runtime_error(std::string(what) + " = " + v.dump() + " is not an integer in [" + std::to_string(lo) +
                              ", " + std::to_string(hi) + "]");

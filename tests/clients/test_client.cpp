@@ -8,6 +8,8 @@
 namespace ic = insightmap::clients;
 namespace wire = insightmap::wire;
 using namespace std::chrono_literals;
+using ic::test_support::frame;
+using ic::test_support::intrinsics;
 
 namespace {
 
@@ -18,25 +20,6 @@ ic::ClientOptions opts(int domain, const std::string& name) {
   o.timeout = 5000ms;
   o.discovery_timeout = 20000ms;
   return o;
-}
-
-wire::CameraIntrinsics intrinsics() {
-  wire::CameraIntrinsics k;
-  k.width(64), k.height(48), k.fx(51.2f), k.fy(51.2f), k.cx(32), k.cy(24);
-  return k;
-}
-
-wire::RgbdFrame frame(std::uint32_t step) {
-  cv::Mat rgb(48, 64, CV_8UC3, cv::Scalar(40 + step, 90, 160)), depth(48, 64, CV_32FC1, cv::Scalar(2.5f));
-  wire::RgbdFrame f;
-  f.step(step);
-  f.rgb(insightmap::protocol::encode_rgb(rgb, wire::ENC_JPEG));
-  f.depth(insightmap::protocol::encode_depth(depth, wire::ENC_RAW_DEPTH_F32));
-  Eigen::Isometry3f T = Eigen::Isometry3f::Identity();
-  T.linear() << 0, 0, 1, -1, 0, 0, 0, -1, 0;  // camera z along world +x, y down
-  T.translation() = Eigen::Vector3f(0.1f * static_cast<float>(step), 0, 1.25f);
-  f.T_world_cam(insightmap::protocol::pose_to_wire(T));
-  return f;
 }
 
 }  // namespace

@@ -2,6 +2,8 @@
 // scripts/dds-security-keys, insightmapd-testengine with --security-dir, clients with their
 // identity folders. Domains 140 (secure server), 141 (the open-domain control of the capture),
 // 142 (start-up failures; nothing starts), 143 (a server whose keystore revoked robotB). Each check is named after the list (a)-(g).
+#include "../clients/support.hpp"
+
 #include "insightmap/clients/client.hpp"
 #include "insightmap/clients/process.hpp"
 #include "insightmap/protocol/dds.hpp"
@@ -37,6 +39,11 @@ namespace frtps = eprosima::fastdds::rtps;
 namespace rtps = eprosima::fastrtps::rtps;
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
+using ic::test_support::frame;
+using ic::test_support::intrinsics;
+using ic::test_support::run_command;
+using ic::test_support::server_args;
+using ic::test_support::wait_ready;
 
 namespace {
 
@@ -46,22 +53,6 @@ constexpr int kFailDomain = 142;
 constexpr int kRevokedDomain = 143;
 // How long a refused participant is given to receive something it must not (the 5 s).
 constexpr auto kDenyWindow = 5s;
-
-struct CommandResult {
-  int code = -1;
-  std::string output;
-};
-CommandResult run_command(const std::string& cmd) {
-  CommandResult r;
-  FILE* p = ::popen((cmd + " 2>&1").c_str(), "r");
-  if (!p) throw std::runtime_error("popen failed: " + cmd);
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = std::fread(buf.data(), 1, buf.size(), p)) > 0) r.output.append(buf.data(), n);
-  const int st = ::pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
 
 std::string read_text(const std::string& path) {
   std::ifstream in(path);
@@ -132,25 +123,6 @@ ip::ParticipantQosHook record_into(std::shared_ptr<Capture> capture) {
   };
 }
 
-wire::CameraIntrinsics intrinsics() {
-  wire::CameraIntrinsics k;
-  k.width(64), k.height(48), k.fx(51.2f), k.fy(51.2f), k.cx(32), k.cy(24);
-  return k;
-}
-
-wire::RgbdFrame frame(std::uint32_t step) {
-  cv::Mat rgb(48, 64, CV_8UC3, cv::Scalar(40 + step, 90, 160)), depth(48, 64, CV_32FC1, cv::Scalar(2.5f));
-  wire::RgbdFrame f;
-  f.step(step);
-  f.rgb(ip::encode_rgb(rgb, wire::ENC_JPEG));
-  f.depth(ip::encode_depth(depth, wire::ENC_RAW_DEPTH_F32));
-  Eigen::Isometry3f T = Eigen::Isometry3f::Identity();
-  T.linear() << 0, 0, 1, -1, 0, 0, 0, -1, 0;  // camera z along world +x, y down
-  T.translation() = Eigen::Vector3f(0.1f * static_cast<float>(step), 0, 1.25f);
-  f.T_world_cam(ip::pose_to_wire(T));
-  return f;
-}
-
 ic::ClientOptions opts(int domain, const std::string& name, const std::string& security_dir) {
   ic::ClientOptions o;
   o.domain = domain;
@@ -159,28 +131,6 @@ ic::ClientOptions opts(int domain, const std::string& name, const std::string& s
   o.discovery_timeout = 30000ms;
   o.security_dir = security_dir;
   return o;
-}
-
-// Connects and waits until the server is READY (throws when it died or after 60 s).
-void wait_ready(ic::Client& c, ic::ChildProcess& server) {
-  const auto deadline = std::chrono::steady_clock::now() + 60s;
-  for (;;) {
-    if (!server.running()) throw std::runtime_error("the server exited before it was ready");
-    try {
-      c.connect();
-      if (c.status().health() == wire::READY) return;
-    } catch (const ic::TimeoutError&) {
-    }
-    if (std::chrono::steady_clock::now() > deadline) throw std::runtime_error("server never READY");
-    std::this_thread::sleep_for(100ms);
-  }
-}
-
-std::vector<std::string> server_args(int domain, std::vector<std::string> extra = {}) {
-  std::vector<std::string> a{"--domain", std::to_string(domain), "--qos", "localhost", "--metrics-port", "-1",
-                             "--exit-after-idle", "120", "--log-level", "warn"};
-  a.insert(a.end(), extra.begin(), extra.end());
-  return a;
 }
 
 std::string long_instruction() {
