@@ -4,7 +4,7 @@
 #   insightmap_clients_robot  the simulated robot (episodes of the embedded benchmark through the
 #                             server); needs the eval harness.
 insightmap_add_library(clients
-  SOURCES src/client.cpp src/process.cpp src/stats.cpp
+  SOURCES src/client.cpp src/local_http.cpp src/process.cpp src/stats.cpp
   DEPS insightmap::protocol nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs
        Threads::Threads)
 

@@ -12,16 +12,21 @@ foreach(idl IN LISTS IDL_FILES)
   set(outs ${GEN_DIR}/${stem}.h ${GEN_DIR}/${stem}.cxx
            ${GEN_DIR}/${stem}PubSubTypes.h ${GEN_DIR}/${stem}PubSubTypes.cxx)
   set(flags -replace)
+  set(post)
   if(idl IN_LIST IDL_TYPEOBJECT_FILES)
     list(APPEND outs ${GEN_DIR}/${stem}TypeObject.h ${GEN_DIR}/${stem}TypeObject.cxx)
     list(APPEND flags -typeobject)
+    # Register the TypeObjects once per process, not once per constructed message.
+    set(post COMMAND ${CMAKE_COMMAND} -DFILE=${GEN_DIR}/${stem}TypeObject.cxx -DSTEM=${stem}
+                     -P ${CMAKE_CURRENT_SOURCE_DIR}/register_types_once.cmake)
   endif()
   add_custom_command(
     OUTPUT ${outs}
     # fastddsgen -d needs the directory to exist.
     COMMAND ${CMAKE_COMMAND} -E make_directory ${GEN_DIR}
     COMMAND ${FASTDDSGEN} ${flags} -d ${GEN_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/${idl}
-    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${idl}
+    ${post}
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${idl} ${CMAKE_CURRENT_SOURCE_DIR}/register_types_once.cmake
     COMMENT "fastddsgen ${idl}"
     VERBATIM)
   list(APPEND GEN_SOURCES ${GEN_DIR}/${stem}.cxx ${GEN_DIR}/${stem}PubSubTypes.cxx)

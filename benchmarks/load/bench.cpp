@@ -8,7 +8,10 @@
 //              clients); latency counts from the arrival time.
 //   transport  one robot at 128x128 and at 384x384: client round trip minus the server's own
 //              receive -> reply-write time of the same request (timings.total_ms), i.e. the DDS
-//              transport and (de)serialisation share of a navigation step.
+//              transport and (de)serialisation share of a navigation step; beside it, in the same
+//              run, the DDS echo anchor (echo.hpp): the same requests through a bare echo process
+//              with the same QoS, topics and reply size, so the overhead reads as a multiple of
+//              what the middleware costs.
 //   batching   1 robot vs 8 robots: throughput ratio and p50 ratio.
 //   isolation  1 robot alone vs 1 robot while --qa-clients clients keep the server saturated with
 //              batch QA: navigation p99 ratio.
@@ -19,7 +22,14 @@
 //              (--security-keys) from scripts/dds-security-keys KEYS --robots bench --admin ops.
 // Per stage (from the server's StageTimings in every reply): transport (= end to end - total),
 // queue, decode_input (image decoding), memory (TSDF + map: spatial update), prefill, decode.
+// CPU per request (every run the bench drives alone): the server's process CPU and its spatial /
+// model stage CPU from its metrics endpoint (process_cpu_seconds_total,
+// insightmap_stage_cpu_seconds_total), the rest of the server ("other": endpoints, DDS, threads
+// waking), and the bench process' own CPU (getrusage), each divided by the run's requests.
+#include "echo.hpp"
+
 #include "insightmap/clients/client.hpp"
+#include "insightmap/clients/local_http.hpp"
 #include "insightmap/clients/process.hpp"
 #include "insightmap/clients/scenes.hpp"
 #include "insightmap/clients/stats.hpp"
@@ -28,11 +38,14 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <sys/resource.h>
+
 #include <algorithm>
 #include <atomic>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <latch>
 #include <mutex>
 #include <random>
 #include <sstream>
@@ -67,12 +80,43 @@ struct Options {
   std::string security_keys;  // keystore for the security phase
   int security_rounds = 3;
   std::string security_dir;   // every client's identity folder ("" = the open domain)
+  int metrics_port = 0;       // the server's metrics endpoint (0: a free port for a started server)
+  bool echo_server = false;   // run as the transport phase's echo process (internal)
+  std::size_t reply_bytes = 0;
 };
 
 struct Sample {
   double e2e_ms = 0;
   wire::StageTimings t;
+  std::size_t reply_bytes = 0;
 };
+
+// CPU seconds at one instant: the server's (metrics endpoint; < 0 when unreadable) and this process'.
+struct CpuSnap {
+  double server = -1, spatial = 0, model = 0, client = 0;
+};
+
+double self_cpu_seconds() {
+  rusage u{};
+  ::getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec) * 1e-6;
+}
+
+CpuSnap cpu_snap(int metrics_port) {
+  CpuSnap c;
+  c.client = self_cpu_seconds();
+  if (metrics_port <= 0) return c;
+  const auto m = ic::parse_prometheus(ic::http_get_local(metrics_port, "/metrics"));
+  const auto get = [&](const std::string& k) {
+    const auto it = m.find(k);
+    return it == m.end() ? 0.0 : it->second;
+  };
+  if (m.count("process_cpu_seconds_total")) c.server = get("process_cpu_seconds_total");
+  c.spatial = get("insightmap_stage_cpu_seconds_total{stage=\"spatial\"}");
+  c.model = get("insightmap_stage_cpu_seconds_total{stage=\"model\"}");
+  return c;
+}
 
 struct RunResult {
   std::string name, endpoint;
@@ -81,6 +125,8 @@ struct RunResult {
   std::vector<Sample> samples;
   int errors = 0;
   std::string first_error;
+  bool has_cpu = false;
+  CpuSnap cpu;  // seconds over the run (after - before); server < 0: not measured
   double throughput() const { return seconds > 0 ? static_cast<double>(samples.size()) / seconds : 0; }
 };
 
@@ -125,16 +171,28 @@ ic::ClientOptions client_options(const Options& o, const std::string& name) {
 
 std::string error_text(const std::exception& e) { return e.what(); }
 
+// The closed loop's phases: every robot connected with its session open (ready), steps start
+// together (go), every robot done stepping (stepped), sessions may close (release). Time and CPU
+// are measured between go and stepped, so connecting and closing do not count.
+struct Phases {
+  explicit Phases(int robots) : ready(robots), stepped(robots) {}
+  std::latch ready, go{1}, stepped, release{1};
+};
+
 // One robot: own client and session, `steps` observe_act back to back (or until `stop`).
 void robot_loop(const Options& o, const FrameSet& fs, int steps, const std::atomic<bool>& stop, int index,
-                RunResult& out, std::mutex& mu) {
+                Phases& ph, RunResult& out, std::mutex& mu) {
   std::vector<Sample> mine;
   int errors = 0;
   std::string first;
+  bool readied = false, stepped = false;
   try {
     ic::Client c(client_options(o, "bench-robot" + std::to_string(index)));
     c.connect();
     const std::string sid = c.open_session("walk to the kitchen and stop at the fridge", fs.k).session_id();
+    ph.ready.count_down();
+    readied = true;
+    ph.go.wait();
     for (int s = 0; s < steps && !stop.load(); ++s) {
       wire::RgbdFrame f = fs.frames[static_cast<std::size_t>(s + index) % fs.frames.size()];
       f.step(static_cast<std::uint32_t>(s));
@@ -142,11 +200,14 @@ void robot_loop(const Options& o, const FrameSet& fs, int steps, const std::atom
       ic::CallStats st;
       try {
         c.observe_act(sid, f, &r, &st);
-        mine.push_back({st.round_trip_ms, r.timings()});
+        mine.push_back({st.round_trip_ms, r.timings(), insightmap::bench::serialized_bytes(r)});
       } catch (const std::exception& e) {
         if (errors++ == 0) first = error_text(e);
       }
     }
+    ph.stepped.count_down();
+    stepped = true;
+    ph.release.wait();
     try {
       c.close_session(sid);
     } catch (const std::exception&) {
@@ -154,6 +215,8 @@ void robot_loop(const Options& o, const FrameSet& fs, int steps, const std::atom
   } catch (const std::exception& e) {
     if (errors++ == 0) first = error_text(e);
   }
+  if (!readied) ph.ready.count_down();
+  if (!stepped) ph.stepped.count_down();
   std::lock_guard<std::mutex> lock(mu);
   out.samples.insert(out.samples.end(), mine.begin(), mine.end());
   out.errors += errors;
@@ -167,18 +230,30 @@ RunResult closed_loop(const Options& o, const FrameSet& fs, int robots, const st
   r.concurrency = robots;
   std::atomic<bool> stop{false};
   std::mutex mu;
+  Phases ph(robots);
   std::vector<std::thread> th;
+  for (int i = 0; i < robots; ++i) th.emplace_back([&, i] { robot_loop(o, fs, o.steps, stop, i, ph, r, mu); });
+  ph.ready.wait();
+  const CpuSnap a = cpu_snap(o.metrics_port);
   const auto t0 = Clock::now();
-  for (int i = 0; i < robots; ++i) th.emplace_back([&, i] { robot_loop(o, fs, o.steps, stop, i, r, mu); });
+  ph.go.count_down();
   std::thread timer([&] {
     while (!stop.load() && std::chrono::duration<double>(Clock::now() - t0).count() < o.max_seconds)
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
     stop = true;
   });
-  for (auto& t : th) t.join();
+  ph.stepped.wait();
   r.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  const CpuSnap b = cpu_snap(o.metrics_port);
+  ph.release.count_down();
   stop = true;
+  for (auto& t : th) t.join();
   timer.join();
+  r.has_cpu = true;
+  r.cpu.server = a.server < 0 || b.server < 0 ? -1.0 : b.server - a.server;
+  r.cpu.spatial = b.spatial - a.spatial;
+  r.cpu.model = b.model - a.model;
+  r.cpu.client = b.client - a.client;
   return r;
 }
 
@@ -206,7 +281,7 @@ void qa_loop(const Options& o, const std::string& scene, const std::atomic<bool>
       ic::CallStats st;
       try {
         c.qa(scene, kQuestions[static_cast<std::size_t>(i + index) % 4], "", &r, &st);
-        mine.push_back({st.round_trip_ms, r.timings()});
+        mine.push_back({st.round_trip_ms, r.timings(), 0});
       } catch (const std::exception&) {
         ++errors;
       }
@@ -259,7 +334,8 @@ RunResult open_loop(const Options& o, const FrameSet& fs, const std::string& sce
               c.qa(scene, kQuestions[i % 4], "", &rep);
             }
             // Open loop: from the arrival, so time spent waiting for a free worker counts.
-            mine.push_back({std::chrono::duration<double, std::milli>(Clock::now() - arrivals[i]).count(), rep.timings()});
+            mine.push_back(
+                {std::chrono::duration<double, std::milli>(Clock::now() - arrivals[i]).count(), rep.timings(), 0});
           } catch (const std::exception&) {
             ++errors;
           }
@@ -288,6 +364,7 @@ RunResult isolation_run(const Options& o, const FrameSet& fs, const std::string&
   for (int i = 0; i < o.qa_clients; ++i) th.emplace_back([&, i] { qa_loop(o, scene, stop, i, qa, mu); });
   std::this_thread::sleep_for(std::chrono::milliseconds(1000));  // let the batch queue fill
   RunResult nav = closed_loop(o, fs, 1, "isolation_nav_with_qa");
+  nav.has_cpu = false;  // the QA clients share the server and this process
   stop = true;
   for (auto& t : th) t.join();
   qa.seconds = std::chrono::duration<double>(Clock::now() - tq).count();
@@ -327,6 +404,17 @@ json stage_json(const RunResult& r) {
               {"decode", ic::to_json(ic::summarize(decode))},
               {"server_total", ic::to_json(ic::summarize(total))}}}};
   if (!r.first_error.empty()) j["first_error"] = r.first_error;
+  if (r.has_cpu && !r.samples.empty()) {
+    const double n = static_cast<double>(r.samples.size());
+    json c = {{"client_ms_per_request", 1e3 * r.cpu.client / n}};
+    if (r.cpu.server >= 0) {
+      c["server_ms_per_request"] = 1e3 * r.cpu.server / n;
+      c["server_spatial_ms_per_request"] = 1e3 * r.cpu.spatial / n;
+      c["server_model_ms_per_request"] = 1e3 * r.cpu.model / n;
+      c["server_other_ms_per_request"] = 1e3 * (r.cpu.server - r.cpu.spatial - r.cpu.model) / n;
+    }
+    j["cpu"] = c;
+  }
   return j;
 }
 
@@ -357,6 +445,46 @@ std::vector<int> parse_int_list(const std::string& s, const std::string& what) {
   }
   if (out.empty()) throw std::invalid_argument(what + ": empty list");
   return out;
+}
+
+std::string self_binary() {
+  std::error_code ec;
+  const auto p = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (ec) throw std::runtime_error("cannot read /proc/self/exe: " + ec.message());
+  return p.string();
+}
+
+// The echo anchor for one frame size: the same observe_act requests, one at a time, through a bare
+// echo process (echo.hpp) on `domain` that answers with `reply_bytes`.
+RunResult echo_run(const Options& o, const FrameSet& fs, int domain, std::size_t reply_bytes, const std::string& name) {
+  ic::ChildProcess echo(self_binary(),
+                        {"--echo-server", "--domain", std::to_string(domain), "--qos", o.qos, "--reply-bytes",
+                         std::to_string(reply_bytes), "--max-seconds", std::to_string(o.max_seconds + 120)},
+                        o.out_dir + "/echo.log");
+  insightmap::bench::EchoRequester rq(o.qos, domain);
+  rq.connect(30000);
+  RunResult r;
+  r.name = name;
+  r.endpoint = "echo";
+  r.concurrency = 1;
+  const auto t0 = Clock::now();
+  for (int s = 0; s < o.steps && std::chrono::duration<double>(Clock::now() - t0).count() < o.max_seconds; ++s) {
+    wire::Request req;
+    req.kind(wire::REQ_OBSERVE_ACT);
+    req.priority(wire::PRIO_INTERACTIVE);
+    req.observe().session_id("echo");
+    wire::RgbdFrame f = fs.frames[static_cast<std::size_t>(s) % fs.frames.size()];
+    f.step(static_cast<std::uint32_t>(s));
+    req.observe().frame(std::move(f));
+    try {
+      r.samples.push_back({rq.round_trip_ms(std::move(req), o.timeout_ms), {}, reply_bytes});
+    } catch (const std::exception& e) {
+      if (r.errors++ == 0) r.first_error = e.what();
+    }
+  }
+  r.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  if (echo.stop() != 0) std::fprintf(stderr, "insightmap-bench: the echo process did not exit cleanly (%s/echo.log)\n", o.out_dir.c_str());
+  return r;
 }
 
 std::string fmt(double v, int prec = 2) {
@@ -395,7 +523,20 @@ int main(int argc, char** argv) {
                  "security phase: keystore of scripts/dds-security-keys with a robot identity 'bench'");
   app.add_option("--security-rounds", o.security_rounds, "security phase: alternating off/on rounds of --steps")
       ->check(CLI::Range(1, 100));
+  app.add_option("--metrics-port", o.metrics_port,
+                 "the server's metrics port for CPU accounting (with --connect; a started server gets a free one)")
+      ->check(CLI::Range(0, 65535));
+  app.add_flag("--echo-server", o.echo_server, "internal: serve as the transport phase's DDS echo")->group("");
+  app.add_option("--reply-bytes", o.reply_bytes, "internal: the echo's reply size")->group("");
   CLI11_PARSE(app, argc, argv);
+  if (o.echo_server) {
+    try {
+      return insightmap::bench::run_echo_server(o.qos, o.domain, o.reply_bytes, o.max_seconds);
+    } catch (const std::exception& e) {
+      std::cerr << "insightmap-bench --echo-server: " << e.what() << "\n";
+      return 1;
+    }
+  }
   try {
     if (o.endpoint != "nav" && o.endpoint != "qa") throw std::invalid_argument("endpoint: '" + o.endpoint + "' (nav, qa)");
     std::vector<std::string> phases;
@@ -415,7 +556,8 @@ int main(int argc, char** argv) {
     std::filesystem::create_directories(o.out_dir);
 
     const auto start_server = [&](int domain, const std::vector<std::string>& more, const std::string& log) {
-      std::vector<std::string> args{"--domain", std::to_string(domain), "--qos", o.qos, "--metrics-port", "-1",
+      std::vector<std::string> args{"--domain", std::to_string(domain), "--qos", o.qos, "--metrics-port",
+                                    std::to_string(domain == o.domain ? o.metrics_port : -1),
                                     "--log-level", "warn", "--exit-after-idle", "600"};
       if (!o.checkpoint.empty()) args.insert(args.end(), {"--checkpoint", o.checkpoint});
       args.insert(args.end(), o.server_args.begin(), o.server_args.end());
@@ -424,6 +566,7 @@ int main(int argc, char** argv) {
                                                 args, log);
     };
     std::unique_ptr<ic::ChildProcess> server, secure_server;
+    if (!o.connect_only && o.metrics_port == 0) o.metrics_port = ic::free_local_port();
     if (!o.connect_only) server = start_server(o.domain, {}, o.server_log.empty() ? o.out_dir + "/server.log" : o.server_log);
     ic::Client control(client_options(o, "bench-control"));
     ic::ServerInfo info;
@@ -451,6 +594,9 @@ int main(int argc, char** argv) {
     std::vector<RunResult> runs;
     json derived = json::object();
     std::vector<ic::Series> hist;
+    const auto cpu_per_request = [](const RunResult& r, double CpuSnap::*part) {
+      return r.samples.empty() ? 0.0 : 1e3 * r.cpu.*part / static_cast<double>(r.samples.size());
+    };
     auto record = [&](RunResult r) {
       std::printf("  %-28s n=%-5zu err=%-3d p50 %8.2f  p99 %8.2f ms  %7.2f req/s\n", r.name.c_str(), r.samples.size(),
                   r.errors, p(r, 50), p(r, 99), r.throughput());
@@ -458,7 +604,9 @@ int main(int argc, char** argv) {
       return runs.size() - 1;
     };
     if (want("sweep"))
-      for (int n : sweep) hist.push_back({"nav x" + std::to_string(n), e2e_of(runs[record(closed_loop(o, frames, n, "sweep_" + std::to_string(n)))])});
+      for (int n : sweep)
+        hist.push_back({"nav x" + std::to_string(n),
+                        e2e_of(runs[record(closed_loop(o, frames, n, "sweep_" + std::to_string(n)))])});
     if (want("open")) {
       const auto i = record(open_loop(o, frames, scene));
       hist.push_back({runs[i].name, e2e_of(runs[i])});
@@ -468,17 +616,37 @@ int main(int argc, char** argv) {
       for (int px : {128, 384}) {
         const FrameSet fs = make_frames(px, px, o.encoding);
         const auto i = record(closed_loop(o, fs, 1, "transport_" + std::to_string(px)));
-        std::vector<double> diff;
+        std::vector<double> diff, reply_bytes;
         for (const auto& s : runs[i].samples) diff.push_back(s.e2e_ms - s.t.total_ms());
+        for (const auto& s : runs[i].samples) reply_bytes.push_back(static_cast<double>(s.reply_bytes));
         const auto d = ic::summarize(diff);
         std::vector<double> tot;
         for (const auto& s : runs[i].samples) tot.push_back(s.t.total_ms());
+        // The echo answers with our median reply size, on a domain of its own (security uses +1).
+        const auto rb = static_cast<std::size_t>(reply_bytes.empty() ? 0.0 : ic::percentile(reply_bytes, 50));
+        const auto e = record(echo_run(o, fs, o.domain + 2, rb, "echo_" + std::to_string(px)));
+        wire::Request req;
+        req.kind(wire::REQ_OBSERVE_ACT);
+        req.observe().frame(fs.frames.front());
+        const RunResult& ours = runs[i];
         t[std::to_string(px) + "x" + std::to_string(px)] = {
-            {"round_trip_p50_ms", p(runs[i], 50)},
+            {"round_trip_p50_ms", p(ours, 50)},
             {"in_process_p50_ms", tot.empty() ? 0.0 : ic::percentile(tot, 50)},
             {"overhead_p50_ms", d.p50},
             {"overhead_p99_ms", d.p99},
-            {"frame_bytes", fs.frames.front().rgb().data().size() + fs.frames.front().depth().data().size()}};
+            {"echo_p50_ms", p(runs[e], 50)},
+            {"echo_p99_ms", p(runs[e], 99)},
+            {"overhead_over_echo_p50", ratio(d.p50, p(runs[e], 50))},
+            {"overhead_over_echo_p99", ratio(d.p99, p(runs[e], 99))},
+            {"request_bytes", insightmap::bench::serialized_bytes(req)},
+            {"reply_bytes", rb},
+            {"frame_bytes", fs.frames.front().rgb().data().size() + fs.frames.front().depth().data().size()},
+            {"server_cpu_ms_per_request", cpu_per_request(ours, &CpuSnap::server)},
+            {"server_cpu_outside_model_spatial_ms_per_request",
+             cpu_per_request(ours, &CpuSnap::server) - cpu_per_request(ours, &CpuSnap::model) -
+                 cpu_per_request(ours, &CpuSnap::spatial)},
+            {"bench_cpu_ms_per_request", cpu_per_request(ours, &CpuSnap::client)},
+            {"targets", "overhead p50 <= 1 ms and <= 3x echo; p99 <= 3 ms; server CPU outside model+spatial <= 2 ms"}};
       }
       derived["transport"] = t;
     }
@@ -488,6 +656,7 @@ int main(int argc, char** argv) {
       Options so = o;
       so.domain = o.domain + 1;
       so.security_dir = o.security_keys + "/bench";
+      so.metrics_port = 0;  // the secure server serves no metrics here
       if (!o.connect_only)
         secure_server = start_server(so.domain, {"--security-dir", o.security_keys + "/server"},
                                      o.out_dir + "/server-secure.log");
@@ -540,6 +709,24 @@ int main(int argc, char** argv) {
     if (want("batching")) {
       const auto a = record(closed_loop(o, frames, 1, "batching_1"));
       const auto b = record(closed_loop(o, frames, 8, "batching_8"));
+      // What the cores allow: each request costs (server + bench) CPU; with C cores the machine
+      // completes at most C / that per second, and 8 closed-loop robots sharing it wait 8 / limit.
+      const double cores = static_cast<double>(std::thread::hardware_concurrency());
+      const double cpu_ms = runs[a].cpu.server < 0 ? 0.0
+                                                   : cpu_per_request(runs[a], &CpuSnap::server) +
+                                                         cpu_per_request(runs[a], &CpuSnap::client);
+      const double limit_rps = cpu_ms > 0 ? cores * 1e3 / cpu_ms : 0.0;
+      derived["machine_limit"] = {
+          {"cores", cores},
+          {"cpu_ms_per_request_1_robot", cpu_ms},
+          {"cpu_ms_per_request_8_robots",
+           runs[b].cpu.server < 0 ? 0.0
+                                  : cpu_per_request(runs[b], &CpuSnap::server) + cpu_per_request(runs[b], &CpuSnap::client)},
+          {"limit_rps", limit_rps},
+          {"throughput_8_fraction_of_limit", ratio(runs[b].throughput(), limit_rps)},
+          {"p50_8_implied_by_limit_ms", limit_rps > 0 ? 8e3 / limit_rps : 0.0},
+          {"p50_8_over_implied", limit_rps > 0 ? ratio(p(runs[b], 50), 8e3 / limit_rps) : 0.0},
+          {"target", "throughput >= 0.8 of limit at p50 <= 2x the implied p50"}};
       derived["batching"] = {{"throughput_1_rps", runs[a].throughput()},
                              {"throughput_8_rps", runs[b].throughput()},
                              {"throughput_ratio", ratio(runs[b].throughput(), runs[a].throughput())},
@@ -587,7 +774,17 @@ int main(int argc, char** argv) {
          << fmt(s["spatial_update"]["p50_ms"].get<double>()) << " | " << fmt(s["prefill"]["p50_ms"].get<double>()) << " | "
          << fmt(s["decode"]["p50_ms"].get<double>()) << " |\n";
     }
-    md << "\nLatencies in ms (end to end = client write -> reply; open loop: arrival -> reply).\n";
+    md << "\nLatencies in ms (end to end = client write -> reply; open loop: arrival -> reply; echo: the bare DDS "
+          "echo anchor).\n\n"
+       << "| run | n | server CPU ms/req | spatial | model | other | bench CPU ms/req |\n|---|---|---|---|---|---|---|\n";
+    for (const auto& r : runs) {
+      if (!r.has_cpu || r.samples.empty() || r.cpu.server < 0) continue;
+      md << "| " << r.name << " | " << r.samples.size() << " | " << fmt(cpu_per_request(r, &CpuSnap::server)) << " | "
+         << fmt(cpu_per_request(r, &CpuSnap::spatial)) << " | " << fmt(cpu_per_request(r, &CpuSnap::model)) << " | "
+         << fmt(cpu_per_request(r, &CpuSnap::server) - cpu_per_request(r, &CpuSnap::spatial) -
+                cpu_per_request(r, &CpuSnap::model))
+         << " | " << fmt(cpu_per_request(r, &CpuSnap::client)) << " |\n";
+    }
     if (!derived.empty()) md << "\nDerived:\n\n```json\n" << derived.dump(2) << "\n```\n";
     ic::write_file_atomic(o.out_dir + "/bench.json", out.dump(2) + "\n");
     ic::write_file_atomic(o.out_dir + "/bench.md", md.str());

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <cstring>
+#include <ctime>
 #include <sstream>
 #include <stdexcept>
 
@@ -79,9 +80,16 @@ std::uint64_t Metrics::histogram_count(const std::string& name, const std::strin
   return it == histograms_.end() ? 0 : it->second.count;
 }
 
+double process_cpu_seconds() {
+  timespec ts{};
+  ::clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + static_cast<double>(ts.tv_nsec) * 1e-9;
+}
+
 std::string Metrics::prometheus_text() const {
   std::lock_guard<std::mutex> lock(mutex_);
   std::ostringstream os;
+  os << "# TYPE process_cpu_seconds_total counter\nprocess_cpu_seconds_total " << fmt(process_cpu_seconds()) << "\n";
   std::string last;
   auto header = [&](const std::string& k, const char* type) {
     const auto n = base_name(k);

@@ -540,7 +540,9 @@ void Server::on_observe(const wire::Request& req, const Peer& peer, Clock::time_
   const FrameInput frame = frame_from_wire(o.frame(), "observe.frame", limits);
   const double decode_ms = ms_since(t0);
   metrics_.observe("insightmap_stage_seconds", "stage=\"decode_input\"", decode_ms / 1e3);
+  const double cpu0 = process_cpu_seconds();
   const double memory_ms = s->observe(frame);
+  metrics_.add("insightmap_stage_cpu_seconds_total", "stage=\"spatial\"", process_cpu_seconds() - cpu0);
   metrics_.observe("insightmap_stage_seconds", "stage=\"memory\"", memory_ms / 1e3);
   if (!then_act) {
     wire::Reply r;

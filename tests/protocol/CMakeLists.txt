@@ -10,3 +10,6 @@ insightmap_add_test(test_wire
   DEPS insightmap::protocol
   LABELS unit
   TIMEOUT 60)
+# The generated TypeObject source, to check the build's once-per-process registration step.
+target_compile_definitions(test_wire PRIVATE
+  INSIGHTMAP_TYPEOBJECT_CXX="${CMAKE_BINARY_DIR}/protocol/generated/insightmap/wire/insightmapTypeObject.cxx")

@@ -5,14 +5,20 @@
 
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>
+#include <fastrtps/types/TypeObjectFactory.h>
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include <cmath>
 #include <cstdint>
+#include <fstream>
 #include <functional>
+#include <iterator>
 #include <limits>
+#include <string>
+#include <thread>
+#include <vector>
 
 using namespace insightmap;
 namespace fdds = eprosima::fastdds::dds;
@@ -235,4 +241,28 @@ TEST(Wire, ReplyFilterParameterQuotesAndValidatesClientIds) {
   EXPECT_EQ(protocol::reply_filter_parameter("robot-7.a:b_c"), "'robot-7.a:b_c'");
   EXPECT_THROW(protocol::reply_filter_parameter(""), std::invalid_argument);
   EXPECT_THROW(protocol::reply_filter_parameter("x' OR '1'='1"), std::invalid_argument);
+}
+
+// fastddsgen 2.x calls registerinsightmapTypes() from every generated constructor; the build wraps it
+// (protocol/register_types_once.cmake) so the TypeObjects are added once per process instead of once
+// per constructed message (about 0.8 ms each before). The registration must still happen, from any
+// thread, before the first message is used: the reply content filter reads field names from it.
+TEST(WireTypes, TypeObjectsAreRegisteredOncePerProcess) {
+  std::ifstream in(INSIGHTMAP_TYPEOBJECT_CXX);
+  ASSERT_TRUE(in) << INSIGHTMAP_TYPEOBJECT_CXX;
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("std::call_once(once, registerinsightmapTypes_all);"), std::string::npos)
+      << "the generated TypeObject source lost its once-per-process wrapper";
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([] {
+      for (int i = 0; i < 100; ++i) {
+        wire::Reply r;
+        r.seq(static_cast<std::uint64_t>(i));
+      }
+    });
+  for (auto& t : threads) t.join();
+  auto* factory = eprosima::fastrtps::types::TypeObjectFactory::get_instance();
+  EXPECT_NE(factory->get_type_object("insightmap::wire::Reply", true), nullptr);
+  EXPECT_NE(factory->get_type_object("insightmap::wire::Request", true), nullptr);
 }

@@ -44,7 +44,7 @@ insightmap_add_test(test_scene_store
 
 insightmap_add_test(test_server_e2e
   SOURCES test_server_e2e.cpp
-  DEPS insightmap_server_testing
+  DEPS insightmap_server_testing insightmap::clients
   LABELS integration
   TIMEOUT 300)
 add_dependencies(test_server_e2e insightmapd-testengine)

@@ -39,7 +39,20 @@ TestClient::TestClient(int domain, const std::string& client_id) : id_(client_id
 TestClient::~TestClient() = default;  // the participant deletes its entities
 
 bool TestClient::wait_for_server(std::chrono::milliseconds timeout) {
-  return protocol::wait_for_readers(request_writer_, 1, timeout) && protocol::wait_for_readers(frames_writer_, 1, timeout);
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  if (!protocol::wait_for_readers(request_writer_, 1, timeout) || !protocol::wait_for_readers(frames_writer_, 1, timeout))
+    return false;
+  // The server's reply writer matches our reader a little after its readers matched our writers, and
+  // a reply written before that is lost. Status probes (seqs far above the test's own) until one is
+  // answered.
+  for (std::uint64_t probe = std::uint64_t{1} << 62; std::chrono::steady_clock::now() < deadline; ++probe) {
+    wire::Request st;
+    st.kind(wire::REQ_STATUS);
+    st.id().seq(probe);
+    send(st);
+    if (wait(probe, std::chrono::milliseconds(300))) return true;
+  }
+  return false;
 }
 
 std::uint64_t TestClient::send(wire::Request& request, bool frames) {

@@ -29,7 +29,8 @@ class TestClient {
   TestClient& operator=(const TestClient&) = delete;
 
   const std::string& id() const { return id_; }
-  // Waits until the server's reader on insightmap/request (and frames) matched us.
+  // Waits until the server's readers on insightmap/request and frames matched us and a status
+  // request came back (so the server's reply writer matched our reader too).
   bool wait_for_server(std::chrono::milliseconds timeout);
   // Fills protocol_version and id (next seq unless `seq` is given) and writes the request to
   // the request topic (frames=false) or the frames topic. Returns the seq.

@@ -2,13 +2,11 @@
 // by the minimal test client. Each test owns a DDS domain (tests/server/CMakeLists.txt lists them).
 #include "test_client.hpp"
 
+#include "insightmap/clients/local_http.hpp"
+
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
-#include <arpa/inet.h>
-#include <netinet/in.h>
-#include <sys/socket.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -70,45 +68,11 @@ wire::Request qa(const std::string& scene, const std::string& question) {
   return req;
 }
 
-int free_port() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a));
-  socklen_t len = sizeof(a);
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-  ::close(fd);
-  return ntohs(a.sin_port);
-}
-
-std::string http_get(int port, const std::string& path) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_port = htons(static_cast<uint16_t>(port));
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0) {
-    ::close(fd);
-    return "";
-  }
-  const std::string req = "GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
-  if (::send(fd, req.data(), req.size(), 0) < 0) {
-    ::close(fd);
-    return "";
-  }
-  std::string out;
-  char buf[4096];
-  for (ssize_t n; (n = ::recv(fd, buf, sizeof(buf), 0)) > 0;) out.append(buf, static_cast<size_t>(n));
-  ::close(fd);
-  return out;
-}
-
 }  // namespace
 
 TEST(ServerE2E, NavigationEpisodeWithResumeAndCleanShutdown) {
   const int domain = 110;
-  const int port = free_port();
+  const int port = clients::free_local_port();
   ServerProcess server(server_binary(), server_args(domain, {}, port));
   TestClient c(domain, "robot-nav");
   wait_ready(c, 60s, &server);
@@ -189,12 +153,22 @@ TEST(ServerE2E, NavigationEpisodeWithResumeAndCleanShutdown) {
   EXPECT_EQ(st.status().sessions(), 1u);
   EXPECT_EQ(status_counter(st, "insightmap_requests_total{task=\"nav\",outcome=\"ok\"}"), steps + 1);
   EXPECT_GT(status_counter(st, "insightmap_batch_size_count"), 0);
-  const auto metrics = http_get(port, "/metrics");
+  const auto metrics = clients::http_get_local(port, "/metrics");
   EXPECT_NE(metrics.find("200 OK"), std::string::npos);
   EXPECT_NE(metrics.find("insightmap_requests_total{task=\"nav\",outcome=\"ok\"} 13"), std::string::npos) << metrics;
   EXPECT_NE(metrics.find("insightmap_stage_seconds_bucket{stage=\"memory\""), std::string::npos);
   EXPECT_NE(metrics.find("insightmap_batch_size_count"), std::string::npos);
-  EXPECT_NE(http_get(port, "/healthz").find("READY"), std::string::npos);
+  // CPU accounting: the spatial stage of 13 observes did TSDF work, and no stage's CPU exceeds the
+  // process's.
+  const auto m = clients::parse_prometheus(metrics);
+  ASSERT_TRUE(m.count("process_cpu_seconds_total")) << metrics;
+  ASSERT_TRUE(m.count("insightmap_stage_cpu_seconds_total{stage=\"spatial\"}")) << metrics;
+  ASSERT_TRUE(m.count("insightmap_stage_cpu_seconds_total{stage=\"model\"}")) << metrics;
+  EXPECT_GT(m.at("insightmap_stage_cpu_seconds_total{stage=\"spatial\"}"), 0.0);
+  EXPECT_LE(m.at("insightmap_stage_cpu_seconds_total{stage=\"spatial\"}") +
+                m.at("insightmap_stage_cpu_seconds_total{stage=\"model\"}"),
+            m.at("process_cpu_seconds_total"));
+  EXPECT_NE(clients::http_get_local(port, "/healthz").find("READY"), std::string::npos);
 
   // Reload another checkpoint: the model changes, the session survives.
   // Only inside the reload directory (issue 18; here the start-up checkpoint's parent, "models").

@@ -10,6 +10,14 @@
 //   insightmap_sessions / insightmap_scenes      gauge
 //   insightmap_tokens_total{kind}                counter (prefill, cached_prefix, decode)
 //   insightmap_tokens_per_second                 gauge
+//   insightmap_stage_cpu_seconds_total{stage}    counter: process CPU (every thread, OpenMP workers
+//                                                 included) while a stage ran: spatial (TSDF + map
+//                                                 of an observe), model (a scheduler step: prefill,
+//                                                 decode, finish). Exact per request when one request
+//                                                 is in flight; with several, a stage's figure also
+//                                                 holds what other threads did meanwhile.
+//   process_cpu_seconds_total                    counter: user + system CPU of the whole process,
+//                                                 read when the text is rendered
 #pragma once
 
 #include <atomic>
@@ -23,6 +31,9 @@
 #include <vector>
 
 namespace insightmap::server {
+
+// User + system CPU of this process, all threads, in seconds (CLOCK_PROCESS_CPUTIME_ID).
+double process_cpu_seconds();
 
 class Metrics {
  public:
