@@ -14,7 +14,10 @@
 //              what the middleware costs.
 //   batching   1 robot vs 8 robots: throughput ratio and p50 ratio.
 //   isolation  1 robot alone vs 1 robot while --qa-clients clients keep the server saturated with
-//              batch QA: navigation p99 ratio.
+//              batch QA: navigation p99 ratio; then the same robot while batch QA arrives open loop
+//              (Poisson) at half the QA throughput that saturation reached.
+//   soak       --soak-seconds of robots opening session after session, batch QA and a churn of
+//              short-lived client ids, the server's RSS sampled each second (soak.hpp).
 //   security   the cost of DDS Security (docs/security.md): a second server (domain + 1) started with
 //              --security-dir KEYS/server, one robot with identity KEYS/bench; rounds of one robot
 //              on the open server, then one on the secure server, alternating (--security-rounds):
@@ -27,6 +30,7 @@
 // insightmap_stage_cpu_seconds_total), the rest of the server ("other": endpoints, DDS, threads
 // waking), and the bench process' own CPU (getrusage), each divided by the run's requests.
 #include "echo.hpp"
+#include "soak.hpp"
 
 #include "insightmap/clients/client.hpp"
 #include "insightmap/clients/local_http.hpp"
@@ -83,6 +87,8 @@ struct Options {
   int metrics_port = 0;       // the server's metrics endpoint (0: a free port for a started server)
   bool echo_server = false;   // run as the transport phase's echo process (internal)
   std::size_t reply_bytes = 0;
+  double soak_seconds = 180;
+  int soak_robots = 2, soak_qa = 1, soak_churn = 3;
 };
 
 struct Sample {
@@ -505,7 +511,7 @@ int main(int argc, char** argv) {
   app.add_option("--checkpoint", o.checkpoint, "checkpoint for the started server");
   app.add_option("--server-arg", o.server_args, "extra argument for the started server (repeatable)");
   app.add_option("--server-log", o.server_log, "file for the started server's stderr (default: <out>/server.log)");
-  app.add_option("--phases", o.phases, "comma list: sweep, open, transport, batching, isolation, security");
+  app.add_option("--phases", o.phases, "comma list: sweep, open, transport, batching, isolation, soak, security");
   app.add_option("--concurrency", o.concurrency, "robots per sweep run, comma list");
   app.add_option("--steps", o.steps, "observe_act steps per robot per run (bounded mode)")->check(CLI::Range(1, 100000));
   app.add_option("--width", o.width, "frame width for sweep/open/batching/isolation")->check(CLI::Range(16, 1024));
@@ -523,6 +529,10 @@ int main(int argc, char** argv) {
                  "security phase: keystore of scripts/dds-security-keys with a robot identity 'bench'");
   app.add_option("--security-rounds", o.security_rounds, "security phase: alternating off/on rounds of --steps")
       ->check(CLI::Range(1, 100));
+  app.add_option("--soak-seconds", o.soak_seconds, "soak phase: length in seconds")->check(CLI::Range(5.0, 86400.0));
+  app.add_option("--soak-robots", o.soak_robots, "soak phase: robots opening session after session")->check(CLI::Range(0, 64));
+  app.add_option("--soak-qa", o.soak_qa, "soak phase: batch QA clients")->check(CLI::Range(0, 64));
+  app.add_option("--soak-churn", o.soak_churn, "soak phase: threads creating short-lived clients")->check(CLI::Range(0, 64));
   app.add_option("--metrics-port", o.metrics_port,
                  "the server's metrics port for CPU accounting (with --connect; a started server gets a free one)")
       ->check(CLI::Range(0, 65535));
@@ -544,10 +554,12 @@ int main(int argc, char** argv) {
       std::stringstream ss(o.phases);
       std::string t;
       while (std::getline(ss, t, ','))
-        if (t == "sweep" || t == "open" || t == "transport" || t == "batching" || t == "isolation" || t == "security")
+        if (t == "sweep" || t == "open" || t == "transport" || t == "batching" || t == "isolation" || t == "soak" ||
+            t == "security")
           phases.push_back(t);
         else
-          throw std::invalid_argument("phases: unknown '" + t + "' (sweep, open, transport, batching, isolation, security)");
+          throw std::invalid_argument("phases: unknown '" + t +
+                                      "' (sweep, open, transport, batching, isolation, soak, security)");
     }
     if (std::find(phases.begin(), phases.end(), "security") != phases.end() && o.security_keys.empty())
       throw std::invalid_argument("phases: security needs --security-keys DIR");
@@ -589,7 +601,7 @@ int main(int argc, char** argv) {
                 o.phases.c_str());
     const FrameSet frames = make_frames(o.width, o.height, o.encoding);
     std::string scene;
-    if (want("isolation") || (want("open") && o.endpoint == "qa")) scene = upload_bench_scene(o);
+    if (want("isolation") || want("soak") || (want("open") && o.endpoint == "qa")) scene = upload_bench_scene(o);
 
     std::vector<RunResult> runs;
     json derived = json::object();
@@ -740,14 +752,56 @@ int main(int argc, char** argv) {
       RunResult qa;
       const auto b = record(isolation_run(o, frames, scene, &qa));
       const auto q = record(std::move(qa));
+      // Then batch QA offered open loop (Poisson) at half the QA capacity just measured, for about
+      // as long as the robot's run takes alone.
+      Options half = o;
+      half.endpoint = "qa";
+      half.rate = 0.5 * runs[q].throughput();
+      half.requests = std::max(10, static_cast<int>(half.rate * (runs[a].seconds + 1.0)));
+      RunResult open_qa;
+      std::thread offered([&] { open_qa = open_loop(half, frames, scene); });
+      std::this_thread::sleep_for(std::chrono::milliseconds(500));
+      RunResult with_open = closed_loop(o, frames, 1, "isolation_nav_with_half_qa");
+      with_open.has_cpu = false;  // shared with the QA load
+      offered.join();
+      open_qa.name = "isolation_qa_open_half";
+      const auto c = record(std::move(with_open));
+      const auto h = record(std::move(open_qa));
       derived["isolation"] = {{"nav_p99_alone_ms", p(runs[a], 99)},
                               {"nav_p99_with_qa_ms", p(runs[b], 99)},
                               {"p99_ratio", ratio(p(runs[b], 99), p(runs[a], 99))},
                               {"qa_requests_during", runs[q].samples.size()},
                               {"qa_throughput_rps", runs[q].throughput()},
-                              {"target", "p99 ratio <= 1.5"}};
+                              {"target", "p99 ratio <= 1.5 under saturating QA"},
+                              {"half_capacity_qa_offered_rps", half.rate},
+                              {"half_capacity_qa_served", runs[h].samples.size()},
+                              {"nav_p99_with_half_qa_ms", p(runs[c], 99)},
+                              {"p99_ratio_half_qa", ratio(p(runs[c], 99), p(runs[a], 99))},
+                              {"target_half_qa", "p99 ratio <= 1.5 with QA open loop at 50 % of capacity"}};
       hist.push_back({"nav alone", e2e_of(runs[a])});
       hist.push_back({"nav with QA load", e2e_of(runs[b])});
+      hist.push_back({"nav with QA at half capacity", e2e_of(runs[c])});
+    }
+    if (want("soak")) {
+      insightmap::bench::SoakConfig sc;
+      sc.seconds = o.soak_seconds;
+      sc.robots = o.soak_robots;
+      sc.qa_clients = o.soak_qa;
+      sc.churn_threads = o.soak_churn;
+      sc.metrics_port = o.metrics_port;
+      sc.client = client_options(o, "soak");
+      sc.intrinsics = frames.k;
+      sc.frames = frames.frames;
+      sc.scene_id = scene;
+      const json soak = insightmap::bench::run_soak(sc);
+      std::printf("  soak: %.0f s, %ld episodes, %ld QA answers, %ld client ids, %ld errors (%ld INTERNAL); RSS %.1f -> "
+                  "%.1f MB, slope %.3f MB/min; sessions after %.0f; %s\n",
+                  o.soak_seconds, soak["episodes"].get<long>(), soak["qa_answers"].get<long>(),
+                  soak["client_ids"].get<long>(), soak["errors"].get<long>(), soak["internal_replies"].get<long>(),
+                  soak["rss_start_mb"].get<double>(), soak["rss_end_mb"].get<double>(),
+                  soak["rss_slope_mb_per_min_last_two_thirds"].get<double>(), soak["sessions_after"].get<double>(),
+                  soak["pass"].get<bool>() ? "PASS" : "FAIL");
+      derived["soak"] = soak;
     }
     json out = {{"server", {{"version", info.server_version}, {"model", info.model.name()},
                             {"checkpoint", info.model.checkpoint()}, {"trained", info.model.trained()}}},
@@ -793,11 +847,20 @@ int main(int argc, char** argv) {
     ic::write_histogram_png(hist, "insightmapd end-to-end latency (" + info.model.name() + ")",
                             o.out_dir + "/bench_latency.png");
     std::printf("%s\nwrote %s/bench.json, bench.md, bench_latency.png\n", derived.dump(2).c_str(), o.out_dir.c_str());
+    int rc = 0;
     for (auto* srv : {&server, &secure_server}) {
       if (!*srv) continue;
       const int code = (*srv)->stop();
-      if (code != 0) std::fprintf(stderr, "insightmap-bench: the server exited with %d\n", code);
+      if (code != 0) {
+        std::fprintf(stderr, "insightmap-bench: the server exited with %d\n", code);
+        rc = 2;
+      }
     }
+    if (derived.contains("soak") && !derived["soak"]["pass"].get<bool>()) {
+      std::fprintf(stderr, "insightmap-bench: soak failed (bench.json derived.soak)\n");
+      rc = 3;
+    }
+    return rc;
   } catch (const std::exception& e) {
     std::cerr << "insightmap-bench: " << e.what() << "\n";
     return 1;

@@ -61,8 +61,8 @@
         <historyQos><kind>KEEP_ALL</kind></historyQos>
         <resourceLimitsQos>
           <max_samples>16384</max_samples>
-          <max_instances>64</max_instances>
-          <max_samples_per_instance>256</max_samples_per_instance>
+          <max_instances>1</max_instances>
+          <max_samples_per_instance>16384</max_samples_per_instance>
         </resourceLimitsQos>
       </topic>
     </data_writer>

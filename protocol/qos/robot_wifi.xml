@@ -59,6 +59,31 @@
         <nackResponseDelay><sec>0</sec><nanosec>5000000</nanosec></nackResponseDelay>
       </times>
     </data_writer>
+    <!-- The server's reply writer: one instance for every client (Reply has no key), so KEEP_LAST
+         would drop a slow client's unacknowledged reply under a burst; KEEP_ALL, bounded, and a
+         client that stops acknowledging blocks a write for at most 200 ms. -->
+    <data_writer profile_name="insightmap_wifi_reply_writer">
+      <qos>
+        <reliability>
+          <kind>RELIABLE</kind>
+          <max_blocking_time><sec>0</sec><nanosec>200000000</nanosec></max_blocking_time>
+        </reliability>
+        <durability><kind>VOLATILE</kind></durability>
+        <publishMode><kind>ASYNCHRONOUS</kind></publishMode>
+      </qos>
+      <topic>
+        <historyQos><kind>KEEP_ALL</kind></historyQos>
+        <resourceLimitsQos>
+          <max_samples>16384</max_samples>
+          <max_instances>1</max_instances>
+          <max_samples_per_instance>16384</max_samples_per_instance>
+        </resourceLimitsQos>
+      </topic>
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+        <nackResponseDelay><sec>0</sec><nanosec>5000000</nanosec></nackResponseDelay>
+      </times>
+    </data_writer>
     <!-- The server's request reader: the request topic has no key (one instance for every
          client), so KEEP_LAST would let a burst overwrite unread requests; KEEP_ALL, bounded. -->
     <data_reader profile_name="insightmap_wifi_reliable_reader">

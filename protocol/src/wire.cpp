@@ -31,7 +31,8 @@ QosSet qos_set(const std::string& name) {
   } else if (name == "robot_wifi") {
     q.xml_path = qos_profile_path("robot_wifi");
     q.participant = "insightmap_robot_wifi";
-    q.request_writer = q.reply_writer = "insightmap_wifi_reliable_writer";
+    q.request_writer = "insightmap_wifi_reliable_writer";
+    q.reply_writer = "insightmap_wifi_reply_writer";
     q.request_reader = q.reply_reader = "insightmap_wifi_reliable_reader";
     q.frames_writer = "insightmap_wifi_frames_writer";
     q.frames_reader = "insightmap_wifi_frames_reader";

@@ -9,6 +9,7 @@
 
 #include <cstring>
 #include <ctime>
+#include <fstream>
 #include <sstream>
 #include <stdexcept>
 
@@ -86,10 +87,19 @@ double process_cpu_seconds() {
   return static_cast<double>(ts.tv_sec) + static_cast<double>(ts.tv_nsec) * 1e-9;
 }
 
+double resident_memory_bytes() {
+  std::ifstream statm("/proc/self/statm");
+  long pages = 0, resident = 0;
+  if (!(statm >> pages >> resident)) return 0.0;
+  return static_cast<double>(resident) * static_cast<double>(::sysconf(_SC_PAGESIZE));
+}
+
 std::string Metrics::prometheus_text() const {
   std::lock_guard<std::mutex> lock(mutex_);
   std::ostringstream os;
   os << "# TYPE process_cpu_seconds_total counter\nprocess_cpu_seconds_total " << fmt(process_cpu_seconds()) << "\n";
+  os << "# TYPE process_resident_memory_bytes gauge\nprocess_resident_memory_bytes " << fmt(resident_memory_bytes())
+     << "\n";
   std::string last;
   auto header = [&](const std::string& k, const char* type) {
     const auto n = base_name(k);

@@ -1,7 +1,7 @@
 # Tests of clients/ and benchmarks/load (label integration: each starts a real server process over
 # loopback, bounded to well under a minute). DDS domains 130-139 (docs/development.md):
 #   130 client calls / retries / resume / version, 131 robot closed loop, 132 qa + ground CLIs,
-#   133 bench, 139 a domain with no server (discovery timeout).
+#   133 bench (+2: its echo anchor), 134 the bench soak, 139 a domain with no server (discovery timeout).
 # The server under test is insightmapd-testengine (tests/server): run_insightmapd, the server core,
 # DDS transport and scheduler of insightmapd with the deterministic test engine in place of the
 # BAGEL engine, so the replies a test expects are known.
@@ -35,6 +35,6 @@ insightmap_add_test(test_bench
   SOURCES test_bench.cpp
   DEPS insightmap::clients opencv_imgcodecs
   LABELS integration
-  TIMEOUT 120)
+  TIMEOUT 240)
 target_compile_definitions(test_bench PRIVATE INSIGHTMAP_CLIENTS_SERVER="${_clients_server}")
-add_dependencies(test_bench insightmapd-testengine insightmap-bench)
+add_dependencies(test_bench insightmapd-testengine insightmap-bench insightmapd)

@@ -18,6 +18,8 @@
 //                                                 holds what other threads did meanwhile.
 //   process_cpu_seconds_total                    counter: user + system CPU of the whole process,
 //                                                 read when the text is rendered
+//   process_resident_memory_bytes                gauge: resident set size (/proc/self/statm), read
+//                                                 when the text is rendered
 #pragma once
 
 #include <atomic>
@@ -34,6 +36,8 @@ namespace insightmap::server {
 
 // User + system CPU of this process, all threads, in seconds (CLOCK_PROCESS_CPUTIME_ID).
 double process_cpu_seconds();
+// Resident set size of this process in bytes (/proc/self/statm); 0 when unreadable.
+double resident_memory_bytes();
 
 class Metrics {
  public:
