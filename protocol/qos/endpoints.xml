@@ -60,9 +60,9 @@
       <topic>
         <historyQos><kind>KEEP_ALL</kind></historyQos>
         <resourceLimitsQos>
-          <max_samples>16384</max_samples>
+          <max_samples>1024</max_samples>
           <max_instances>1</max_instances>
-          <max_samples_per_instance>16384</max_samples_per_instance>
+          <max_samples_per_instance>1024</max_samples_per_instance>
         </resourceLimitsQos>
       </topic>
     </data_writer>

@@ -35,6 +35,6 @@ insightmap_add_test(test_bench
   SOURCES test_bench.cpp
   DEPS insightmap::clients opencv_imgcodecs
   LABELS integration
-  TIMEOUT 240)
+  TIMEOUT 420)
 target_compile_definitions(test_bench PRIVATE INSIGHTMAP_CLIENTS_SERVER="${_clients_server}")
 add_dependencies(test_bench insightmapd-testengine insightmap-bench insightmapd)

@@ -80,29 +80,55 @@ TEST(Bench, BadPhaseIsAOneLineError) {
   EXPECT_NE(r.output.find("phases: unknown 'warp'"), std::string::npos) << r.output;
 }
 
-// Issue 18 item 5, the soak's nothing-lost half: a minute of robots opening session after session,
-// batch QA and hundreds of short-lived client ids against the real server and the shipped
-// checkpoint. Every request is answered (the 65th client id of a server's life used to get no reply
-// at all: the reply topic was keyed by client_id), nothing is INTERNAL and every session is closed.
-// The memory half (RSS slope < 0.5 MB/min) fails today and is not asserted here: the server's RSS
-// grows with every reply served (README, "Reliability").
-TEST(Bench, SoakAnswersEveryClientIdAndLosesNothing) {
+namespace {
+
+nlohmann::json run_soak(const std::string& extra, int* code, std::string* output) {
   const fs::path out = fs::temp_directory_path() / ("insightmap_soak_test_" + std::to_string(::getpid()));
   fs::remove_all(out);
   const std::string cmd = std::string(INSIGHTMAP_BIN_DIR) + "/insightmap-bench --domain 134 --server-binary " +
                           INSIGHTMAP_BIN_DIR + "/insightmapd --checkpoint " + INSIGHTMAP_SOURCE_DIR +
-                          "/models/insightmap-tiny --phases soak --soak-seconds 60 --out " + out.string();
+                          "/models/insightmap-tiny --phases soak " + extra + " --out " + out.string();
   const auto r = insightmap::clients::test_support::run_command(cmd);
+  *code = r.code;
+  *output = r.output;
   std::ifstream f(out / "bench.json");
-  ASSERT_TRUE(f) << r.output;
+  if (!f) return nlohmann::json::object();
   auto soak = nlohmann::json::parse(f)["derived"]["soak"];
   soak.erase("rss_mb");
-  EXPECT_TRUE(r.code == 0 || r.code == 3) << r.output;  // 3: the soak's RSS criterion failed
-  EXPECT_GT(soak["episodes"].get<int>(), 5) << soak.dump(2);
+  fs::remove_all(out);
+  return soak;
+}
+
+}  // namespace
+
+// Issue 18 item 5 against the real server and the shipped checkpoint: 3 minutes of 2 robots opening
+// session after session and a batch QA client. The bench exits 0 only when the server's resident
+// memory is flat over the last two thirds (< 0.5 MB/min), no reply was INTERNAL and every session was
+// closed. (It was not: the reply writer's pool grew to its 16,384-sample limit, about 170 MB.)
+TEST(Bench, SoakOfSessionsAndQaKeepsMemoryFlat) {
+  int code = 0;
+  std::string output;
+  const auto soak = run_soak("--soak-seconds 180 --soak-churn 0", &code, &output);
+  ASSERT_FALSE(soak.empty()) << output;
+  EXPECT_EQ(code, 0) << soak.dump(2);
+  EXPECT_GT(soak["episodes"].get<int>(), 10) << soak.dump(2);
   EXPECT_GT(soak["qa_answers"].get<int>(), 10) << soak.dump(2);
-  EXPECT_GE(soak["client_ids"].get<int>(), 100) << soak.dump(2);
   EXPECT_EQ(soak["internal_replies"].get<int>(), 0) << soak.value("first_error", "");
   EXPECT_EQ(soak["errors"].get<int>(), 0) << soak.value("first_error", "");
   EXPECT_EQ(soak["sessions_after"].get<double>(), 0.0);
-  fs::remove_all(out);
+  EXPECT_LT(soak["rss_slope_mb_per_min_last_two_thirds"].get<double>(), 0.5);
+}
+
+// Hundreds of short-lived clients: every one is answered (the 65th client id of a server's life used
+// to get no reply at all: the reply topic was keyed by client_id). Their memory is not asserted: each
+// departed participant still costs the server about 55 KB (README, "Reliability").
+TEST(Bench, SoakOfShortLivedClientsAnswersEveryClientId) {
+  int code = 0;
+  std::string output;
+  const auto soak = run_soak("--soak-seconds 40 --soak-robots 0 --soak-qa 0 --soak-churn 3", &code, &output);
+  ASSERT_FALSE(soak.empty()) << output;
+  EXPECT_TRUE(code == 0 || code == 3) << output;  // 3: the RSS criterion
+  EXPECT_GE(soak["client_ids"].get<int>(), 100) << soak.dump(2);
+  EXPECT_EQ(soak["internal_replies"].get<int>(), 0) << soak.value("first_error", "");
+  EXPECT_EQ(soak["errors"].get<int>(), 0) << soak.value("first_error", "");
 }
