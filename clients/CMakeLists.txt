@@ -22,3 +22,9 @@ insightmap_add_binary(insightmap-qa SOURCES tools/qa.cpp DEPS insightmap::client
                       CLI11::CLI11)
 insightmap_add_binary(insightmap-ground SOURCES tools/ground.cpp DEPS insightmap::clients_scenes insightmap::data
                       CLI11::CLI11)
+
+# ROS 2 topic interface (docs/ros2.md): message conversions and the bridge; insightmap-ros2.
+insightmap_add_library(ros2
+  SOURCES src/ros2.cpp src/ros2_bridge.cpp
+  DEPS insightmap::clients insightmap_ros2_wire)
+insightmap_add_binary(insightmap-ros2 SOURCES tools/ros2.cpp DEPS insightmap::ros2 CLI11::CLI11)

@@ -40,6 +40,35 @@ add_library(insightmap_wire STATIC ${GEN_SOURCES})
 target_include_directories(insightmap_wire PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(insightmap_wire PUBLIC fastcdr fastrtps)
 
+# ROS 2 message types (protocol/ros2/*.idl, docs/ros2.md): fastddsgen -typeros2 names them
+# pkg::msg::dds_::Name_ as rmw_fastrtps does; -cs because std_msgs/String is a keyword otherwise.
+# No -typeobject: nothing filters these topics by content, and fastddsgen 2.3's TypeObjects would
+# name the types by their bare struct name ("Image"), not the ROS name.
+set(ROS2_IDL_FILES builtin_interfaces.idl std_msgs.idl geometry_msgs.idl nav_msgs.idl sensor_msgs.idl)
+set(ROS2_GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/generated/insightmap/ros2)
+set(ROS2_IDL_PATHS)
+foreach(idl IN LISTS ROS2_IDL_FILES)
+  list(APPEND ROS2_IDL_PATHS ${CMAKE_CURRENT_SOURCE_DIR}/ros2/${idl})
+endforeach()
+set(ROS2_GEN_SOURCES)
+foreach(idl IN LISTS ROS2_IDL_FILES)
+  get_filename_component(stem ${idl} NAME_WE)
+  add_custom_command(
+    OUTPUT ${ROS2_GEN_DIR}/${stem}.h ${ROS2_GEN_DIR}/${stem}.cxx
+           ${ROS2_GEN_DIR}/${stem}PubSubTypes.h ${ROS2_GEN_DIR}/${stem}PubSubTypes.cxx
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${ROS2_GEN_DIR}
+    COMMAND ${FASTDDSGEN} -replace -cs -typeros2 -I ${CMAKE_CURRENT_SOURCE_DIR}/ros2 -d ${ROS2_GEN_DIR}
+            ${CMAKE_CURRENT_SOURCE_DIR}/ros2/${idl}
+    # An IDL's generated header includes those of the IDLs it includes.
+    DEPENDS ${ROS2_IDL_PATHS}
+    COMMENT "fastddsgen -typeros2 ros2/${idl}"
+    VERBATIM)
+  list(APPEND ROS2_GEN_SOURCES ${ROS2_GEN_DIR}/${stem}.cxx ${ROS2_GEN_DIR}/${stem}PubSubTypes.cxx)
+endforeach()
+add_library(insightmap_ros2_wire STATIC ${ROS2_GEN_SOURCES})
+target_include_directories(insightmap_ros2_wire PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/generated)
+target_link_libraries(insightmap_ros2_wire PUBLIC fastcdr fastrtps)
+
 insightmap_add_library(protocol
   SOURCES src/dds.cpp src/wire.cpp src/reply_filter.cpp src/security.cpp
   DEPS insightmap_wire fastrtps fastcdr Eigen3::Eigen opencv_core opencv_imgproc opencv_imgcodecs
