@@ -38,3 +38,20 @@ insightmap_add_test(test_bench
   TIMEOUT 120)
 target_compile_definitions(test_bench PRIVATE INSIGHTMAP_CLIENTS_SERVER="${_clients_server}")
 add_dependencies(test_bench insightmapd-testengine insightmap-bench)
+
+# ROS 2 topic interface (docs/ros2.md). test_ros2_convert: the bridge's message conversions (unit).
+# test_ros2_bridge: a ROS 2 robot through insightmap-ros2 equals the native robot; DDS domains
+# 190 (server) and 191 (the ROS 2 topics).
+insightmap_add_test(test_ros2_convert
+  SOURCES test_ros2_convert.cpp
+  DEPS insightmap::ros2
+  LABELS unit
+  TIMEOUT 60)
+
+insightmap_add_test(test_ros2_bridge
+  SOURCES test_ros2_bridge.cpp
+  DEPS insightmap::ros2 insightmap::clients_robot
+  LABELS integration
+  TIMEOUT 180)
+target_compile_definitions(test_ros2_bridge PRIVATE INSIGHTMAP_CLIENTS_SERVER="${_clients_server}")
+add_dependencies(test_ros2_bridge insightmapd-testengine insightmap-ros2)
