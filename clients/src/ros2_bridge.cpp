@@ -39,19 +39,31 @@ std::string seconds_text(std::int64_t ns) {
 }
 
 // Calls `on_sample` for every valid sample a reader holds.
+// Logs (from the listener's thread) a writer that cannot match: DDS itself reports it nowhere else.
 template <typename Msg>
 class TakeListener : public dds::DataReaderListener {
  public:
   explicit TakeListener(std::function<void(Msg&&)> on_sample) : on_sample_(std::move(on_sample)) {}
+  void set_log(LogFn log) { log_ = std::move(log); }
   void on_data_available(dds::DataReader* reader) override {
     Msg msg;
     dds::SampleInfo info;
     while (reader->take_next_sample(&msg, &info) == ReturnCode_t::RETCODE_OK)
       if (info.valid_data) on_sample_(std::move(msg));
   }
+  void on_requested_incompatible_qos(dds::DataReader* reader, const dds::RequestedIncompatibleQosStatus& status) override {
+    if (!log_) return;
+    const auto id = status.last_policy_id;
+    log_(reader->get_topicdescription()->get_name() + ": a writer offers QoS incompatible with this reader (policy id " +
+         std::to_string(id) + (id == dds::RELIABILITY_QOS_POLICY_ID
+                                   ? ", RELIABILITY: it publishes best effort, this topic is read reliable"
+                                   : id == dds::DURABILITY_QOS_POLICY_ID ? ", DURABILITY" : "") +
+         "); its samples are not received");
+  }
 
  private:
   std::function<void(Msg&&)> on_sample_;
+  LogFn log_;
 };
 
 struct Stamped {
@@ -160,6 +172,12 @@ struct Bridge::Impl {
           touch();
         }) {
     cfg.validate();
+    colour_listener.set_log(log);
+    depth_listener.set_log(log);
+    info_listener.set_log(log);
+    odom_listener.set_log(log);
+    pose_listener.set_log(log);
+    instruction_listener.set_log(log);
     t_colour = dds_topic(cfg.ns, cfg.colour_topic);
     t_depth = dds_topic(cfg.ns, cfg.depth_topic);
     t_info = dds_topic(cfg.ns, cfg.camera_info_topic);

@@ -9,8 +9,9 @@
 // metres; episode 2: bgr8 + 16UC1 millimetres), CameraInfo, and the base_link pose as
 // nav_msgs/Odometry (derived from the simulator's camera pose through the camera mount the bridge
 // is given, --camera-xyz 0.1,0,1.2, so the bridge must undo it); it reads the action back from
-// std_msgs/String and steps the simulator with it. Then bad input: each gets its log line and the
-// bridge goes on serving.
+// std_msgs/String and steps the simulator with it. Then bad input (CameraInfo with k = 0, an unknown
+// encoding, a stale pose, a size mismatch, a best-effort odometry writer): each gets its log line
+// and the bridge goes on serving.
 #include "insightmap/clients/robot.hpp"
 #include "insightmap/clients/ros2.hpp"
 #include "insightmap/protocol/dds.hpp"
@@ -353,6 +354,13 @@ TEST(Ros2Bridge, RosRobotEpisodesEqualTheNativeRobotsAndBadInputIsLogged) {
   ros.publish_frame(small.clone(), obs.depth, T, false);
   EXPECT_TRUE(wait_log(log, "differs from colour image", 1, std::chrono::seconds(10))) << read_file(log);
   EXPECT_EQ(ros.actions.size(), 0u);  // none of those was stepped
+
+  // A driver that publishes odometry best effort cannot match the reliable reader: logged.
+  ros.p->writer(ros.p->topic("rt/robot1/odom", fdds::TypeSupport(new nav_msgs::msg::OdometryPubSubType())),
+                "ros2_sensor_data_writer");
+  EXPECT_TRUE(wait_log(log, "rt/robot1/odom: a writer offers QoS incompatible with this reader (policy id 11, RELIABILITY",
+                       1, std::chrono::seconds(10)))
+      << read_file(log);
 
   ros.publish_frame(obs.rgb, obs.depth, T, false);
   const auto a = ros.actions.pop(std::chrono::seconds(20));
