@@ -120,7 +120,7 @@ struct Bridge::Impl {
   Client& client;
   BridgeConfig cfg;
   LogFn log;
-  BridgeStats& stats;
+  BridgeStats& stats;  // written by the run() thread only
 
   // ---- shared with the listener threads (under mutex) ----
   std::mutex mutex;
@@ -130,6 +130,7 @@ struct Bridge::Impl {
   std::optional<sensor_msgs::msg::CameraInfo> camera_info;
   std::deque<std::string> instructions;
   Clock::time_point last_input = Clock::now();
+  std::int64_t overflow_dropped = 0;  // colour images pushed out of a full queue (stats_ is run()'s)
 
   // ---- owned by the run() thread ----
   std::string session;
@@ -235,7 +236,7 @@ struct Bridge::Impl {
     in.msg = std::move(m);
     q.push_back(std::move(in));
     while (q.size() > kMaxImages) {
-      if (&q == &colours) ++stats.dropped;
+      if (&q == &colours) ++overflow_dropped;
       q.pop_front();
     }
     touch();
@@ -482,6 +483,9 @@ struct Bridge::Impl {
       }
     }
     close_session();
+    std::lock_guard<std::mutex> lock(mutex);
+    stats.dropped += overflow_dropped;
+    overflow_dropped = 0;
   }
 };
 
