@@ -144,3 +144,27 @@ TEST(Ros2Convert, TwistFollowsRep103) {
   EXPECT_EQ(stop.linear().x(), 0.0);
   EXPECT_EQ(stop.angular().z(), 0.0);
 }
+
+TEST(Ros2Convert, TheServerSeesTheNativeRobotsPoseThroughTheBaseLinkRoundTrip) {
+  // The simulated ROS robot publishes T_world_base = T_world_cam * T_base_cam^-1 and the bridge
+  // sends T_world_base * T_base_cam: what the server decodes (pose_from_wire) must be the pose the
+  // native robot sends for the same T_world_cam, to float precision. Not bit for bit: the quaternion
+  // of the ROS message re-orthonormalises the float rotation, which can move the last float bit.
+  r2::CameraMount mount;
+  mount.xyz = Eigen::Vector3d(0.1, -0.05, 1.2);
+  mount.rpy = Eigen::Vector3d(0.01, 0.2, -0.1);
+  std::srand(7);
+  for (int i = 0; i < 200; ++i) {
+    Eigen::Isometry3f T = Eigen::Isometry3f::Identity();
+    T.linear() = Eigen::Quaternionf::UnitRandom().toRotationMatrix();
+    T.translation() = Eigen::Vector3f::Random() * 10.0f;
+    const Eigen::Isometry3d T_world_base = T.cast<double>() * r2::T_base_cam(mount).inverse();
+    const Eigen::Isometry3f back = r2::T_world_cam(r2::pose_from_ros(r2::pose_to_ros(T_world_base)), mount);
+    namespace ip = insightmap::protocol;
+    const Eigen::Isometry3f via_bridge = ip::pose_from_wire(ip::pose_to_wire(back), "pose");
+    const Eigen::Isometry3f native = ip::pose_from_wire(ip::pose_to_wire(T), "pose");
+    // 1e-6: a few float ulps of a unit rotation; positions up to 10 m carry ~1e-6 m of float rounding.
+    EXPECT_LT((via_bridge.linear() - native.linear()).cwiseAbs().maxCoeff(), 1e-6f) << i;
+    EXPECT_LT((via_bridge.translation() - native.translation()).cwiseAbs().maxCoeff(), 4e-6f) << i;
+  }
+}
