@@ -41,7 +41,7 @@ add_dependencies(test_bench insightmapd-testengine insightmap-bench)
 
 # ROS 2 topic interface (docs/ros2.md). test_ros2_convert: the bridge's message conversions (unit).
 # test_ros2_bridge: a ROS 2 robot through insightmap-ros2 equals the native robot; DDS domains
-# 190 (server) and 191 (the ROS 2 topics).
+# 190 (server) and 191 (the ROS 2 topics); 192 and 193 for the rate / PoseStamped / bounded-mode test.
 insightmap_add_test(test_ros2_convert
   SOURCES test_ros2_convert.cpp
   DEPS insightmap::ros2

@@ -109,40 +109,49 @@ bool wait_matched(fdds::DataReader* r, std::chrono::seconds timeout) {
   return false;
 }
 
-// The robot's ROS 2 side: topics under /robot1 on domain 191.
+// The robot's ROS 2 side: topics under `ns` on domain `domain`, the pose as nav_msgs/Odometry on
+// <ns>/odom or geometry_msgs/PoseStamped on <ns>/pose.
 struct RosRobot {
+  std::string ns;  // "rt/robot1"
+  bool pose_stamped = false;
   r2::CameraMount mount;
   std::unique_ptr<insightmap::protocol::Participant> p;
-  fdds::DataWriter *colour = nullptr, *depth = nullptr, *info = nullptr, *odom = nullptr, *instruction = nullptr;
+  fdds::DataWriter *colour = nullptr, *depth = nullptr, *info = nullptr, *odom = nullptr, *pose = nullptr,
+                   *instruction = nullptr;
   Inbox<std_msgs::msg::String> actions;
   Inbox<geometry_msgs::msg::Twist> twists;
   fdds::DataReader *action_reader = nullptr, *twist_reader = nullptr;
   std::int64_t stamp = 1000LL * 1000000000LL;  // ns; strictly increasing over the whole test
 
-  RosRobot() {
+  explicit RosRobot(std::string dds_ns = "rt/robot1", int domain = kRosDomain, bool use_pose_stamped = false)
+      : ns(std::move(dds_ns)), pose_stamped(use_pose_stamped) {
     mount.xyz = Eigen::Vector3d(0.1, 0.0, 1.2);
     namespace ip = insightmap::protocol;
     ip::load_profiles(ip::qos_profile_path("ros2"));
-    p = std::make_unique<ip::Participant>(ip::qos_profile_path("localhost"), "insightmap_localhost", kRosDomain);
+    p = std::make_unique<ip::Participant>(ip::qos_profile_path("localhost"), "insightmap_localhost", domain);
     const fdds::TypeSupport image(new sensor_msgs::msg::ImagePubSubType()), text(new std_msgs::msg::StringPubSubType());
-    colour = p->writer(p->topic("rt/robot1/camera/color/image_raw", image), "ros2_sensor_data_writer");
-    depth = p->writer(p->topic("rt/robot1/camera/aligned_depth_to_color/image_raw", image), "ros2_sensor_data_writer");
-    info = p->writer(p->topic("rt/robot1/camera/color/camera_info",
+    colour = p->writer(p->topic(ns + "/camera/color/image_raw", image), "ros2_sensor_data_writer");
+    depth = p->writer(p->topic(ns + "/camera/aligned_depth_to_color/image_raw", image), "ros2_sensor_data_writer");
+    info = p->writer(p->topic(ns + "/camera/color/camera_info",
                               fdds::TypeSupport(new sensor_msgs::msg::CameraInfoPubSubType())),
                      "ros2_default_writer");
-    odom = p->writer(p->topic("rt/robot1/odom", fdds::TypeSupport(new nav_msgs::msg::OdometryPubSubType())),
-                     "ros2_default_writer");
-    instruction = p->writer(p->topic("rt/robot1/insightmap/instruction", text), "ros2_default_writer");
-    action_reader = p->reader(p->topic("rt/robot1/insightmap/action", text), "ros2_default_reader", &actions);
-    twist_reader = p->reader(p->topic("rt/robot1/cmd_vel", fdds::TypeSupport(new geometry_msgs::msg::TwistPubSubType())),
+    if (pose_stamped)
+      pose = p->writer(p->topic(ns + "/pose", fdds::TypeSupport(new geometry_msgs::msg::PoseStampedPubSubType())),
+                       "ros2_default_writer");
+    else
+      odom = p->writer(p->topic(ns + "/odom", fdds::TypeSupport(new nav_msgs::msg::OdometryPubSubType())),
+                       "ros2_default_writer");
+    instruction = p->writer(p->topic(ns + "/insightmap/instruction", text), "ros2_default_writer");
+    action_reader = p->reader(p->topic(ns + "/insightmap/action", text), "ros2_default_reader", &actions);
+    twist_reader = p->reader(p->topic(ns + "/cmd_vel", fdds::TypeSupport(new geometry_msgs::msg::TwistPubSubType())),
                              "ros2_default_reader", &twists);
   }
 
-  // True once the bridge's readers and writers matched ours.
-  bool wait_bridge(std::chrono::seconds timeout) {
-    for (auto* w : {colour, depth, info, odom, instruction})
+  // True once the bridge's readers and writers matched ours (the Twist writer only with --publish-twist).
+  bool wait_bridge(std::chrono::seconds timeout, bool twist = true) {
+    for (auto* w : {colour, depth, info, pose_stamped ? pose : odom, instruction})
       if (!insightmap::protocol::wait_for_readers(w, 1, timeout)) return false;
-    return wait_matched(action_reader, timeout) && wait_matched(twist_reader, timeout);
+    return wait_matched(action_reader, timeout) && (!twist || wait_matched(twist_reader, timeout));
   }
 
   void say(const std::string& s) {
@@ -173,13 +182,21 @@ struct RosRobot {
                      std::int64_t pose_offset_ns = 0, const std::string& colour_encoding = "") {
     stamp += 100000000;  // 10 Hz
     const auto t = r2::stamp_from_ns(stamp);
-    nav_msgs::msg::Odometry o;
-    o.header().stamp(r2::stamp_from_ns(stamp + pose_offset_ns));
-    o.header().frame_id("odom");
-    o.child_frame_id("base_link");
     const Eigen::Isometry3d T_world_base = T_world_cam.cast<double>() * r2::T_base_cam(mount).inverse();
-    o.pose().pose(r2::pose_to_ros(T_world_base));
-    odom->write(&o);
+    if (pose_stamped) {
+      geometry_msgs::msg::PoseStamped ps;
+      ps.header().stamp(r2::stamp_from_ns(stamp + pose_offset_ns));
+      ps.header().frame_id("map");
+      ps.pose(r2::pose_to_ros(T_world_base));
+      pose->write(&ps);
+    } else {
+      nav_msgs::msg::Odometry o;
+      o.header().stamp(r2::stamp_from_ns(stamp + pose_offset_ns));
+      o.header().frame_id("odom");
+      o.child_frame_id("base_link");
+      o.pose().pose(r2::pose_to_ros(T_world_base));
+      odom->write(&o);
+    }
 
     sensor_msgs::msg::Image d;
     d.header().stamp(t);
@@ -370,5 +387,56 @@ TEST(Ros2Bridge, RosRobotEpisodesEqualTheNativeRobotsAndBadInputIsLogged) {
   EXPECT_EQ(bridge.stop(), 0) << read_file(log);
   const std::string out = read_file(log);
   EXPECT_NE(out.find("done: " + std::to_string(steps + 1) + " steps, 3 sessions"), std::string::npos) << out;
+  EXPECT_EQ(server->stop(), 0);
+}
+
+TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
+  // --pose-source pose, --rate 4, --max-steps 3: frames published at ~20 Hz are stepped at most
+  // 4 times a second (the rest skipped), and the bridge exits by itself after 3 steps.
+  constexpr int kServer = 192, kRos = 193;
+  auto server = ic::test_support::start_server(kServer);
+  ic::ClientOptions co;
+  co.domain = kServer;
+  co.name = "ros2-test-rate";
+  ic::Client client(co);
+  ic::test_support::wait_ready(client, *server);
+
+  const std::string log = (std::filesystem::temp_directory_path() / "insightmap_ros2_bridge_rate_test.log").string();
+  std::filesystem::remove(log);
+  ic::ChildProcess bridge(std::string(INSIGHTMAP_BIN_DIR) + "/insightmap-ros2",
+                          {"--domain", std::to_string(kServer), "--qos", "localhost", "--ros-domain", std::to_string(kRos),
+                           "--ros-qos", "localhost", "--namespace", "/robot2", "--pose-source", "pose", "--camera-xyz",
+                           "0.1,0,1.2", "--rate", "4", "--max-steps", "3", "--exit-after-idle", "30"},
+                          log);
+  RosRobot ros("rt/robot2", kRos, /*use_pose_stamped=*/true);
+  ASSERT_TRUE(ros.wait_bridge(std::chrono::seconds(30), /*twist=*/false)) << read_file(log);
+
+  const auto k = insightmap::spatial::CameraIntrinsics::from_hfov(64, 48, 90.0f);
+  const cv::Mat rgb(k.height, k.width, CV_8UC3, cv::Scalar(30, 60, 90));
+  const cv::Mat depth(k.height, k.width, CV_32FC1, cv::Scalar(1.5f));
+  Eigen::Isometry3f T = Eigen::Isometry3f::Identity();
+  T.linear() << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+  T.translation() = Eigen::Vector3f(0.0f, 0.0f, 1.2f);
+  ros.publish_info(k);
+  ros.say("go to the door");
+  ASSERT_TRUE(wait_log(log, "opened for instruction 'go to the door'", 1, std::chrono::seconds(20))) << read_file(log);
+
+  int published = 0;
+  std::vector<std::chrono::steady_clock::time_point> at;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while (at.size() < 3 && std::chrono::steady_clock::now() < deadline) {
+    ros.publish_frame(rgb, depth, T, false);
+    ++published;
+    while (ros.actions.pop(std::chrono::milliseconds(50))) at.push_back(std::chrono::steady_clock::now());
+  }
+  ASSERT_EQ(at.size(), 3u) << read_file(log);
+  EXPECT_GT(published, 6);  // frames kept coming faster than the rate
+  // 3 steps at <= 4 Hz span >= 0.5 s (less 50 ms of delivery jitter between the actions).
+  EXPECT_GE(std::chrono::duration<double>(at.back() - at.front()).count(), 0.45);
+  EXPECT_EQ(bridge.wait(std::chrono::seconds(15)), 0) << read_file(log);
+  const std::string out = read_file(log);
+  EXPECT_NE(out.find("reached --max-steps 3"), std::string::npos) << out;
+  EXPECT_NE(out.find("done: 3 steps, 1 sessions"), std::string::npos) << out;
+  EXPECT_EQ(ros.actions.size(), 0u);  // nothing after the third
   EXPECT_EQ(server->stop(), 0);
 }
