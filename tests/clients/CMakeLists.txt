@@ -41,7 +41,8 @@ add_dependencies(test_bench insightmapd-testengine insightmap-bench)
 
 # ROS 2 topic interface (docs/ros2.md). test_ros2_convert: the bridge's message conversions (unit).
 # test_ros2_bridge: a ROS 2 robot through insightmap-ros2 equals the native robot; DDS domains
-# 190 (server) and 191 (the ROS 2 topics); 192 and 193 for the rate / PoseStamped / bounded-mode test.
+# 190 (server) and 191 (the ROS 2 topics); 192 and 193 for the rate / PoseStamped / bounded-mode test;
+# 194 and 195 for the episode served by insightmapd with the shipped checkpoint (models/insightmap-tiny).
 insightmap_add_test(test_ros2_convert
   SOURCES test_ros2_convert.cpp
   DEPS insightmap::ros2
@@ -54,4 +55,4 @@ insightmap_add_test(test_ros2_bridge
   LABELS integration
   TIMEOUT 180)
 target_compile_definitions(test_ros2_bridge PRIVATE INSIGHTMAP_CLIENTS_SERVER="${_clients_server}")
-add_dependencies(test_ros2_bridge insightmapd-testengine insightmap-ros2)
+add_dependencies(test_ros2_bridge insightmapd-testengine insightmapd insightmap-ros2)

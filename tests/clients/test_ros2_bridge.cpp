@@ -440,3 +440,52 @@ TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
   EXPECT_EQ(ros.actions.size(), 0u);  // nothing after the third
   EXPECT_EQ(server->stop(), 0);
 }
+
+TEST(Ros2Bridge, ShippedCheckpointEpisodeEqualsTheNativeRobot) {
+  // The real model (models/insightmap-tiny served by insightmapd) on one episode: the bridge's
+  // frames carry the native robot's --encoding raw bytes (rgb8, 32FC1) and its pose to float
+  // precision (test_ros2_convert), so the model sees the same inputs and takes the same actions.
+  // (A 16UC1 depth would be quantised to millimetres and is not expected to give equal episodes.)
+  constexpr int kServer = 194, kRos = 195;
+  const std::string ckpt = std::string(INSIGHTMAP_SOURCE_DIR) + "/models/insightmap-tiny";
+  ic::ChildProcess server(std::string(INSIGHTMAP_BIN_DIR) + "/insightmapd",
+                          ic::test_support::server_args(kServer, {"--checkpoint", ckpt}));
+  ic::ClientOptions co;
+  co.domain = kServer;
+  co.name = "ros2-test-ckpt";
+  co.timeout = std::chrono::milliseconds(30000);
+  ic::Client client(co);
+  ic::test_support::wait_ready(client, server);
+
+  const std::string log = (std::filesystem::temp_directory_path() / "insightmap_ros2_bridge_ckpt_test.log").string();
+  std::filesystem::remove(log);
+  ic::ChildProcess bridge(std::string(INSIGHTMAP_BIN_DIR) + "/insightmap-ros2",
+                          {"--domain", std::to_string(kServer), "--qos", "localhost", "--ros-domain", std::to_string(kRos),
+                           "--ros-qos", "localhost", "--namespace", "/robot1", "--camera-xyz", "0.1,0,1.2",
+                           "--exit-after-idle", "60", "--timeout-ms", "30000"},
+                          log);
+  RosRobot ros("rt/robot1", kRos);
+  ASSERT_TRUE(ros.wait_bridge(std::chrono::seconds(30), /*twist=*/false)) << read_file(log);
+
+  ic::RobotConfig cfg = robot_config();
+  cfg.bench.episodes = 1;
+  ic::apply_checkpoint_nav_settings(ckpt, cfg.bench);  // the episodes insightmap-eval would draw
+  const ic::RobotRun native = ic::run_robot(client, cfg);
+  auto scenes = ic::make_robot_scenes(cfg.bench);
+  RosNavPolicy policy(ros, log, cfg.width, cfg.height);  // episode 1: rgb8 + 32FC1
+  const ic::RobotRun via_ros = ic::run_episodes(scenes, policy, cfg.bench);
+
+  ASSERT_EQ(native.episodes.size(), 1u);
+  ASSERT_EQ(via_ros.episodes.size(), 1u);
+  const auto& a = via_ros.episodes[0];
+  const auto& b = native.episodes[0];
+  EXPECT_EQ(a.macro_steps, b.macro_steps);
+  EXPECT_GT(a.macro_steps, 3);
+  ASSERT_EQ(a.trace.positions.size(), b.trace.positions.size());
+  for (std::size_t t = 0; t < a.trace.positions.size(); ++t) EXPECT_EQ(a.trace.positions[t], b.trace.positions[t]) << t;
+  EXPECT_EQ(ic::format_nav_metrics(via_ros.mean), ic::format_nav_metrics(native.mean));
+  std::printf("[ros2-ckpt] native %s\n[ros2-ckpt] ros2   %s\n", ic::format_nav_metrics(native.mean).c_str(),
+              ic::format_nav_metrics(via_ros.mean).c_str());
+  EXPECT_EQ(bridge.stop(), 0) << read_file(log);
+  EXPECT_EQ(server.stop(), 0);
+}
