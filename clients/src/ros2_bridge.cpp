@@ -139,7 +139,11 @@ struct Bridge::Impl {
   std::uint32_t step = 0;
   std::int64_t last_stepped_ns = std::numeric_limits<std::int64_t>::min();
   Clock::time_point last_step_time{};
-  std::map<std::string, std::pair<std::string, Clock::time_point>> last_logged;
+  struct Logged {
+    Clock::time_point at;
+    int suppressed = 0;
+  };
+  std::map<std::string, Logged> last_logged;  // by kind of problem
 
   // ---- DDS (declared last: destroyed first, so no listener runs on a half-destroyed Impl) ----
   std::string t_colour, t_depth, t_info, t_pose, t_instruction, t_action, t_twist, t_map;
@@ -253,13 +257,19 @@ struct Bridge::Impl {
     touch();
   }
 
-  // One line per kind of problem; the same kind again is logged when its text changes or 5 s later.
+  // One line per kind of problem (a kind names the problem without its stamps, e.g.
+  // "input: colour image: unknown encoding 'mono8'..."): the same kind again within 5 s is counted,
+  // not logged, so a camera publishing a bad encoding at 30 Hz gives one line every 5 s.
   void report(const std::string& kind, const std::string& text) {
     const auto now = Clock::now();
     auto it = last_logged.find(kind);
-    if (it != last_logged.end() && it->second.first == text && now - it->second.second < std::chrono::seconds(5)) return;
-    last_logged[kind] = {text, now};
-    log(text);
+    if (it != last_logged.end() && now - it->second.at < std::chrono::seconds(5)) {
+      ++it->second.suppressed;
+      return;
+    }
+    const int more = it == last_logged.end() ? 0 : it->second.suppressed;
+    last_logged[kind] = Logged{now, 0};
+    log(more > 0 ? text + " (and " + std::to_string(more) + " more like it before)" : text);
   }
 
   void close_session() {
@@ -267,7 +277,7 @@ struct Bridge::Impl {
     try {
       client.close_session(session);
     } catch (const std::exception& e) {
-      report("close", "closing session " + session + " failed: " + e.what());
+      report("close: " + std::string(e.what()), "closing session " + session + " failed: " + e.what());
     }
     log("session " + session + " closed after " + std::to_string(step) + " steps");
     session.clear();
@@ -283,7 +293,7 @@ struct Bridge::Impl {
     try {
       k = intrinsics_from_camera_info(*info);
     } catch (const InputError& e) {
-      report("camera_info", std::string(e.what()) + " (on " + t_info + "); the instruction waits for a valid one");
+      report("camera_info: " + std::string(e.what()), std::string(e.what()) + " (on " + t_info + "); the instruction waits for a valid one");
       return false;
     }
     wire::SessionOptions options;
@@ -292,7 +302,7 @@ struct Bridge::Impl {
       session = client.open_session(text, k, options).session_id();
     } catch (const std::exception& e) {
       ++stats.errors;
-      report("open", "opening a session for instruction '" + text + "' failed: " + e.what());
+      report("open: " + std::string(e.what()), "opening a session for instruction '" + text + "' failed: " + e.what());
       return false;
     }
     session_camera = k;
@@ -356,15 +366,15 @@ struct Bridge::Impl {
     const std::string at = "colour image at " + seconds_text(c.stamp_ns);
     const long d = nearest(depths, c.stamp_ns), p = nearest(poses, c.stamp_ns);
     if (d < 0) {
-      report("pairing", at + " dropped: no depth image received on " + t_depth);
+      report("pairing: no depth", at + " dropped: no depth image received on " + t_depth);
     } else if (std::llabs(depths[static_cast<std::size_t>(d)].stamp_ns - c.stamp_ns) > tol) {
-      report("pairing", at + " dropped: nearest depth image is at " +
+      report("pairing: depth too far", at + " dropped: nearest depth image is at " +
                             seconds_text(depths[static_cast<std::size_t>(d)].stamp_ns) + " (tolerance " +
                             seconds_text(tol) + ")");
     } else if (p < 0) {
-      report("pose", at + " dropped: no pose received on " + t_pose);
+      report("pose: none", at + " dropped: no pose received on " + t_pose);
     } else {
-      report("pose", at + " dropped: stale pose, the nearest on " + t_pose + " is at " +
+      report("pose: stale", at + " dropped: stale pose, the nearest on " + t_pose + " is at " +
                          seconds_text(poses[static_cast<std::size_t>(p)].stamp_ns) + " (tolerance " + seconds_text(tol) +
                          ")");
     }
@@ -384,7 +394,7 @@ struct Bridge::Impl {
         sensor_msgs::msg::Image m = image_from_rgb(rgb, stamp_from_ns(stamp), "insightmap_local_map");
         map_writer->write(&m);
       } catch (const std::exception& e) {
-        report("map", std::string("the reply's map could not be decoded: ") + e.what());
+        report("map: " + std::string(e.what()), std::string("the reply's map could not be decoded: ") + e.what());
       }
     }
   }
@@ -406,7 +416,7 @@ struct Bridge::Impl {
       T = T_world_cam(pose_from_ros(pr.pose.pose), cfg.mount);
     } catch (const InputError& e) {
       ++stats.dropped;
-      report("input", std::string(e.what()) + " (frame at " + seconds_text(pr.colour.stamp_ns) + " dropped)");
+      report("input: " + std::string(e.what()), std::string(e.what()) + " (frame at " + seconds_text(pr.colour.stamp_ns) + " dropped)");
       return;
     }
     wire::RgbdFrame f;
@@ -427,7 +437,7 @@ struct Bridge::Impl {
       publish_reply(act, pr.colour.stamp_ns);
     } catch (const std::exception& e) {
       ++stats.errors;
-      report("step", "step " + std::to_string(step) + " of session " + session + " failed: " + e.what());
+      report("step: " + std::string(e.what()), "step " + std::to_string(step) + " of session " + session + " failed: " + e.what());
     }
   }
 
@@ -462,7 +472,7 @@ struct Bridge::Impl {
         // Frames without a session wait (pair_wait) for an instruction, then are dropped.
         const auto now = Clock::now();
         while (!colours.empty() && now - colours.front().received > std::chrono::duration<double>(cfg.pair_wait_s)) {
-          report("session", "colour image at " + seconds_text(colours.front().stamp_ns) +
+          report("session: none", "colour image at " + seconds_text(colours.front().stamp_ns) +
                                 " dropped: no instruction yet (publish a std_msgs/String on " + t_instruction + ")");
           colours.pop_front();
           ++stats.dropped;
@@ -483,6 +493,10 @@ struct Bridge::Impl {
       }
     }
     close_session();
+    // The writers publish asynchronously: without this, the last action of a bounded run could
+    // still be in the writer's queue when the participant is deleted, and never arrive.
+    for (dds::DataWriter* w : {action_writer, twist_writer})
+      if (w) w->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
     std::lock_guard<std::mutex> lock(mutex);
     stats.dropped += overflow_dropped;
     overflow_dropped = 0;

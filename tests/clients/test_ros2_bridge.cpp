@@ -391,8 +391,8 @@ TEST(Ros2Bridge, RosRobotEpisodesEqualTheNativeRobotsAndBadInputIsLogged) {
 }
 
 TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
-  // --pose-source pose, --rate 4, --max-steps 3: frames published at ~20 Hz are stepped at most
-  // 4 times a second (the rest skipped), and the bridge exits by itself after 3 steps.
+  // --pose-source pose, --rate 2, --max-steps 3: frames published at ~20 Hz are stepped at most
+  // twice a second (the rest skipped), and the bridge exits by itself after 3 steps.
   constexpr int kServer = 192, kRos = 193;
   auto server = ic::test_support::start_server(kServer);
   ic::ClientOptions co;
@@ -406,7 +406,7 @@ TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
   ic::ChildProcess bridge(std::string(INSIGHTMAP_BIN_DIR) + "/insightmap-ros2",
                           {"--domain", std::to_string(kServer), "--qos", "localhost", "--ros-domain", std::to_string(kRos),
                            "--ros-qos", "localhost", "--namespace", "/robot2", "--pose-source", "pose", "--camera-xyz",
-                           "0.1,0,1.2", "--rate", "4", "--max-steps", "3", "--exit-after-idle", "30"},
+                           "0.1,0,1.2", "--rate", "2", "--max-steps", "3", "--exit-after-idle", "30"},
                           log);
   RosRobot ros("rt/robot2", kRos, /*use_pose_stamped=*/true);
   ASSERT_TRUE(ros.wait_bridge(std::chrono::seconds(30), /*twist=*/false)) << read_file(log);
@@ -431,8 +431,10 @@ TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
   }
   ASSERT_EQ(at.size(), 3u) << read_file(log);
   EXPECT_GT(published, 6);  // frames kept coming faster than the rate
-  // 3 steps at <= 4 Hz span >= 0.5 s (less 50 ms of delivery jitter between the actions).
-  EXPECT_GE(std::chrono::duration<double>(at.back() - at.front()).count(), 0.45);
+  // 3 steps at <= 2 Hz start >= 1 s apart; the actions' arrival also carries the replies' latency
+  // jitter, which on a loaded 2-core machine reaches ~100 ms: 0.75 s leaves room for it (without
+  // the rate, 3 steps take 3 round trips, tens of ms).
+  EXPECT_GE(std::chrono::duration<double>(at.back() - at.front()).count(), 0.75);
   EXPECT_EQ(bridge.wait(std::chrono::seconds(15)), 0) << read_file(log);
   const std::string out = read_file(log);
   EXPECT_NE(out.find("reached --max-steps 3"), std::string::npos) << out;

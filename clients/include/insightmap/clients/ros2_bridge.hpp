@@ -17,7 +17,8 @@
 // each within sync_tolerance; a step fires on the newest paired colour stamp newer than the last one
 // stepped (older unpaired ones are skipped), at most rate_hz per second when rate_hz > 0.
 // Bad input (unknown encoding, step/size mismatch, missing CameraInfo, stale pose, server errors)
-// is one log line naming the value, repeated at most every 5 s per kind, and never ends the bridge.
+// is one log line naming the value (the same problem again within 5 s is counted, not logged), and
+// never ends the bridge.
 #pragma once
 
 #include "insightmap/clients/client.hpp"
