@@ -120,7 +120,8 @@ struct RosRobot {
                    *instruction = nullptr;
   Inbox<std_msgs::msg::String> actions;
   Inbox<geometry_msgs::msg::Twist> twists;
-  fdds::DataReader *action_reader = nullptr, *twist_reader = nullptr;
+  Inbox<sensor_msgs::msg::Image> maps;
+  fdds::DataReader *action_reader = nullptr, *twist_reader = nullptr, *map_reader = nullptr;
   std::int64_t stamp = 1000LL * 1000000000LL;  // ns; strictly increasing over the whole test
 
   explicit RosRobot(std::string dds_ns = "rt/robot1", int domain = kRosDomain, bool use_pose_stamped = false)
@@ -143,6 +144,7 @@ struct RosRobot {
                        "ros2_default_writer");
     instruction = p->writer(p->topic(ns + "/insightmap/instruction", text), "ros2_default_writer");
     action_reader = p->reader(p->topic(ns + "/insightmap/action", text), "ros2_default_reader", &actions);
+    map_reader = p->reader(p->topic(ns + "/insightmap/map", image), "ros2_sensor_data_reader", &maps);
     twist_reader = p->reader(p->topic(ns + "/cmd_vel", fdds::TypeSupport(new geometry_msgs::msg::TwistPubSubType())),
                              "ros2_default_reader", &twists);
   }
@@ -340,7 +342,7 @@ TEST(Ros2Bridge, RosRobotEpisodesEqualTheNativeRobotsAndBadInputIsLogged) {
   EXPECT_EQ(ic::format_nav_metrics(via_ros.mean), ic::format_nav_metrics(native.mean));
   EXPECT_EQ(policy.actions(), steps);  // one action per macro step, none lost or extra
   // One Twist per action (reliable, so they all arrive; give the last a moment).
-  for (int i = 0; i < 50 && ros.twists.size() < static_cast<std::size_t>(steps); ++i)
+  for (int i = 0; i < 250 && ros.twists.size() < static_cast<std::size_t>(steps); ++i)
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   EXPECT_EQ(ros.twists.size(), static_cast<std::size_t>(steps));
   const auto first_twist = ros.twists.pop(std::chrono::milliseconds(100));
@@ -392,7 +394,8 @@ TEST(Ros2Bridge, RosRobotEpisodesEqualTheNativeRobotsAndBadInputIsLogged) {
 
 TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
   // --pose-source pose, --rate 2, --max-steps 3: frames published at ~20 Hz are stepped at most
-  // twice a second (the rest skipped), and the bridge exits by itself after 3 steps.
+  // twice a second (the rest skipped), and the bridge exits by itself after 3 steps. --publish-map:
+  // the session's local map comes back as an rgb8 Image.
   constexpr int kServer = 192, kRos = 193;
   auto server = ic::test_support::start_server(kServer);
   ic::ClientOptions co;
@@ -406,7 +409,7 @@ TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
   ic::ChildProcess bridge(std::string(INSIGHTMAP_BIN_DIR) + "/insightmap-ros2",
                           {"--domain", std::to_string(kServer), "--qos", "localhost", "--ros-domain", std::to_string(kRos),
                            "--ros-qos", "localhost", "--namespace", "/robot2", "--pose-source", "pose", "--camera-xyz",
-                           "0.1,0,1.2", "--rate", "2", "--max-steps", "3", "--exit-after-idle", "30"},
+                           "0.1,0,1.2", "--rate", "2", "--max-steps", "3", "--exit-after-idle", "30", "--publish-map"},
                           log);
   RosRobot ros("rt/robot2", kRos, /*use_pose_stamped=*/true);
   ASSERT_TRUE(ros.wait_bridge(std::chrono::seconds(30), /*twist=*/false)) << read_file(log);
@@ -440,6 +443,13 @@ TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
   EXPECT_NE(out.find("reached --max-steps 3"), std::string::npos) << out;
   EXPECT_NE(out.find("done: 3 steps, 1 sessions"), std::string::npos) << out;
   EXPECT_EQ(ros.actions.size(), 0u);  // nothing after the third
+  // Maps are best effort (sensor data), so at least one of the three, each a whole rgb8 image.
+  EXPECT_GE(ros.maps.size(), 1u);
+  while (auto m = ros.maps.pop(std::chrono::milliseconds(10))) {
+    EXPECT_EQ(m->encoding(), "rgb8");
+    EXPECT_GT(m->width(), 16u);
+    EXPECT_EQ(m->data().size(), static_cast<std::size_t>(m->step()) * m->height());
+  }
   EXPECT_EQ(server->stop(), 0);
 }
 
