@@ -112,7 +112,7 @@ void BridgeConfig::validate() const {
   if (!mount.xyz.allFinite() || !mount.rpy.allFinite()) throw std::invalid_argument("camera mount: not finite");
   // Every topic name must map (throws naming it).
   for (const std::string* t : {&colour_topic, &depth_topic, &camera_info_topic, &odometry_topic, &pose_topic,
-                               &instruction_topic, &action_topic, &twist_topic, &map_topic})
+                               &instruction_topic, &action_topic, &twist_topic, &map_topic, &status_topic})
     (void)dds_topic(ns, *t);
 }
 
@@ -146,7 +146,7 @@ struct Bridge::Impl {
   std::map<std::string, Logged> last_logged;  // by kind of problem
 
   // ---- DDS (declared last: destroyed first, so no listener runs on a half-destroyed Impl) ----
-  std::string t_colour, t_depth, t_info, t_pose, t_instruction, t_action, t_twist, t_map;
+  std::string t_colour, t_depth, t_info, t_pose, t_instruction, t_action, t_twist, t_map, t_status;
   TakeListener<sensor_msgs::msg::Image> colour_listener, depth_listener;
   TakeListener<sensor_msgs::msg::CameraInfo> info_listener;
   TakeListener<nav_msgs::msg::Odometry> odom_listener;
@@ -156,6 +156,7 @@ struct Bridge::Impl {
   dds::DataWriter* action_writer = nullptr;
   dds::DataWriter* twist_writer = nullptr;
   dds::DataWriter* map_writer = nullptr;
+  dds::DataWriter* status_writer = nullptr;
 
   Impl(Client& c, BridgeConfig config, LogFn l, BridgeStats& s)
       : client(c),
@@ -191,6 +192,7 @@ struct Bridge::Impl {
     t_action = dds_topic(cfg.ns, cfg.action_topic);
     t_twist = dds_topic(cfg.ns, cfg.twist_topic);
     t_map = dds_topic(cfg.ns, cfg.map_topic);
+    t_status = dds_topic(cfg.ns, cfg.status_topic);
 
     // Endpoint profiles always come from ros2.xml; the participant from ros2.xml (a robot's
     // network) or localhost.xml (tests: loopback only).
@@ -216,6 +218,7 @@ struct Bridge::Impl {
                "ros2_default_reader", &pose_listener);
     p.reader(p.topic(t_instruction, string_type), "ros2_default_reader", &instruction_listener);
     action_writer = p.writer(p.topic(t_action, string_type), "ros2_default_writer");
+    status_writer = p.writer(p.topic(t_status, string_type), "ros2_default_writer");
     if (cfg.publish_twist)
       twist_writer = p.writer(p.topic(t_twist, dds::TypeSupport(new geometry_msgs::msg::TwistPubSubType())),
                               "ros2_default_writer");
@@ -272,6 +275,15 @@ struct Bridge::Impl {
     log(more > 0 ? text + " (and " + std::to_string(more) + " more like it before)" : text);
   }
 
+  // A session event: logged, and published on the status topic so that a robot can wait for its
+  // new session before it sends the episode's first frame (the instruction has no stamp).
+  void announce(const std::string& text) {
+    log(text);
+    std_msgs::msg::String s;
+    s.data(text);
+    status_writer->write(&s);
+  }
+
   void close_session() {
     if (session.empty()) return;
     try {
@@ -279,7 +291,7 @@ struct Bridge::Impl {
     } catch (const std::exception& e) {
       report("close: " + std::string(e.what()), "closing session " + session + " failed: " + e.what());
     }
-    log("session " + session + " closed after " + std::to_string(step) + " steps");
+    announce("session " + session + " closed after " + std::to_string(step) + " steps");
     session.clear();
   }
 
@@ -308,7 +320,7 @@ struct Bridge::Impl {
     session_camera = k;
     step = 0;
     ++stats.sessions;
-    log("session " + session + " opened for instruction '" + text + "' (camera " + std::to_string(k.width()) + "x" +
+    announce("session " + session + " opened for instruction '" + text + "' (camera " + std::to_string(k.width()) + "x" +
         std::to_string(k.height()) + ", fx " + std::to_string(k.fx()) + ")");
     return true;
   }
@@ -495,7 +507,7 @@ struct Bridge::Impl {
     close_session();
     // The writers publish asynchronously: without this, the last action of a bounded run could
     // still be in the writer's queue when the participant is deleted, and never arrive.
-    for (dds::DataWriter* w : {action_writer, twist_writer})
+    for (dds::DataWriter* w : {action_writer, twist_writer, status_writer})
       if (w) w->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
     std::lock_guard<std::mutex> lock(mutex);
     stats.dropped += overflow_dropped;
@@ -513,7 +525,7 @@ void Bridge::run(const std::atomic<bool>& stop) { impl_->run(stop); }
 std::string Bridge::topics_summary() const {
   const Impl& i = *impl_;
   std::string s = "in: " + i.t_colour + ", " + i.t_depth + ", " + i.t_info + ", " + i.t_pose + ", " + i.t_instruction +
-                  "; out: " + i.t_action;
+                  "; out: " + i.t_action + ", " + i.t_status;
   if (i.twist_writer) s += ", " + i.t_twist;
   if (i.map_writer) s += ", " + i.t_map;
   return s;

@@ -52,6 +52,7 @@ int main(int argc, char** argv) {
   app.add_option("--action-topic", cfg.action_topic, "std_msgs/String published per step: the action text");
   app.add_option("--twist-topic", cfg.twist_topic, "geometry_msgs/Twist (with --publish-twist)");
   app.add_option("--map-topic", cfg.map_topic, "sensor_msgs/Image rgb8 local map (with --publish-map)");
+  app.add_option("--status-topic", cfg.status_topic, "std_msgs/String: session opened / closed");
   app.add_option("--camera-xyz", camera_xyz, "camera link position in base_link, metres 'x,y,z'");
   app.add_option("--camera-rpy", camera_rpy, "camera link roll,pitch,yaw in base_link, radians");
   double sync_ms = cfg.sync_tolerance_s * 1000.0, pair_wait_ms = cfg.pair_wait_s * 1000.0;

@@ -49,10 +49,11 @@ insightmap_add_test(test_ros2_convert
   LABELS unit
   TIMEOUT 60)
 
+# About 15 s on an idle machine; 100 s seen beside a training run on 2 cores, hence the timeout.
 insightmap_add_test(test_ros2_bridge
   SOURCES test_ros2_bridge.cpp
   DEPS insightmap::ros2 insightmap::clients_robot
   LABELS integration
-  TIMEOUT 180)
+  TIMEOUT 300)
 target_compile_definitions(test_ros2_bridge PRIVATE INSIGHTMAP_CLIENTS_SERVER="${_clients_server}")
 add_dependencies(test_ros2_bridge insightmapd-testengine insightmapd insightmap-ros2)

@@ -121,7 +121,9 @@ struct RosRobot {
   Inbox<std_msgs::msg::String> actions;
   Inbox<geometry_msgs::msg::Twist> twists;
   Inbox<sensor_msgs::msg::Image> maps;
-  fdds::DataReader *action_reader = nullptr, *twist_reader = nullptr, *map_reader = nullptr;
+  Inbox<std_msgs::msg::String> status;
+  fdds::DataReader *action_reader = nullptr, *twist_reader = nullptr, *map_reader = nullptr,
+                   *status_reader = nullptr;
   std::int64_t stamp = 1000LL * 1000000000LL;  // ns; strictly increasing over the whole test
 
   explicit RosRobot(std::string dds_ns = "rt/robot1", int domain = kRosDomain, bool use_pose_stamped = false)
@@ -145,6 +147,7 @@ struct RosRobot {
     instruction = p->writer(p->topic(ns + "/insightmap/instruction", text), "ros2_default_writer");
     action_reader = p->reader(p->topic(ns + "/insightmap/action", text), "ros2_default_reader", &actions);
     map_reader = p->reader(p->topic(ns + "/insightmap/map", image), "ros2_sensor_data_reader", &maps);
+    status_reader = p->reader(p->topic(ns + "/insightmap/status", text), "ros2_default_reader", &status);
     twist_reader = p->reader(p->topic(ns + "/cmd_vel", fdds::TypeSupport(new geometry_msgs::msg::TwistPubSubType())),
                              "ros2_default_reader", &twists);
   }
@@ -153,7 +156,8 @@ struct RosRobot {
   bool wait_bridge(std::chrono::seconds timeout, bool twist = true) {
     for (auto* w : {colour, depth, info, pose_stamped ? pose : odom, instruction})
       if (!insightmap::protocol::wait_for_readers(w, 1, timeout)) return false;
-    return wait_matched(action_reader, timeout) && (!twist || wait_matched(twist_reader, timeout));
+    return wait_matched(action_reader, timeout) && wait_matched(status_reader, timeout) &&
+           (!twist || wait_matched(twist_reader, timeout));
   }
 
   void say(const std::string& s) {
@@ -422,7 +426,10 @@ TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
   T.translation() = Eigen::Vector3f(0.0f, 0.0f, 1.2f);
   ros.publish_info(k);
   ros.say("go to the door");
-  ASSERT_TRUE(wait_log(log, "opened for instruction 'go to the door'", 1, std::chrono::seconds(20))) << read_file(log);
+  // The robot's own way to know its session is open: the status topic.
+  const auto opened = ros.status.pop(std::chrono::seconds(20));
+  ASSERT_TRUE(opened) << read_file(log);
+  EXPECT_NE(opened->data().find("opened for instruction 'go to the door'"), std::string::npos) << opened->data();
 
   int published = 0;
   std::vector<std::chrono::steady_clock::time_point> at;
@@ -443,6 +450,9 @@ TEST(Ros2Bridge, PoseStampedAtAConfiguredRateInBoundedMode) {
   EXPECT_NE(out.find("reached --max-steps 3"), std::string::npos) << out;
   EXPECT_NE(out.find("done: 3 steps, 1 sessions"), std::string::npos) << out;
   EXPECT_EQ(ros.actions.size(), 0u);  // nothing after the third
+  const auto closed = ros.status.pop(std::chrono::seconds(5));
+  ASSERT_TRUE(closed);
+  EXPECT_NE(closed->data().find("closed after 3 steps"), std::string::npos) << closed->data();
   // Maps are best effort (sensor data), so at least one of the three, each a whole rgb8 image.
   EXPECT_GE(ros.maps.size(), 1u);
   while (auto m = ros.maps.pop(std::chrono::milliseconds(10))) {

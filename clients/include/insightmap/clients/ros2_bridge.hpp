@@ -7,7 +7,8 @@
 //
 //   in : colour Image (rgb8 | bgr8), depth Image (16UC1 mm | 32FC1 m), CameraInfo, Odometry or
 //        PoseStamped (the pose of base_link in the odom/map frame), String instruction
-//   out: String action (the server's action text), optionally Twist, optionally the local map Image
+//   out: String action (the server's action text), String status (session opened / closed),
+//        optionally Twist, optionally the local map Image
 //
 // One thread (the caller of run()) owns the Client and does every step; DDS listener threads only
 // queue samples (bounded) under a mutex. State per instruction:
@@ -44,6 +45,7 @@ struct BridgeConfig {
   std::string action_topic = "insightmap/action";
   std::string twist_topic = "cmd_vel";
   std::string map_topic = "insightmap/map";
+  std::string status_topic = "insightmap/status";  // std_msgs/String: "session <id> opened ..." / "... closed ..."
   int ros_domain = 0;                    // ROS_DOMAIN_ID of the robot's topics
   std::string ros_qos = "ros2";          // participant: "ros2" (stock transports) | "localhost" (tests)
   CameraMount mount;                     // camera link in base_link
