@@ -378,6 +378,25 @@ RunResult isolation_run(const Options& o, const FrameSet& fs, const std::string&
   return nav;
 }
 
+// A run's CPU in ms per request (0 for a run without samples); server < 0: not measured.
+struct CpuPerRequest {
+  double server = -1, spatial = 0, model = 0, other = 0, client = 0;
+  double total() const { return server < 0 ? 0.0 : server + client; }  // what the machine spent
+};
+
+CpuPerRequest cpu_per_request(const RunResult& r) {
+  CpuPerRequest c;
+  if (r.samples.empty()) return c;
+  const double k = 1e3 / static_cast<double>(r.samples.size());
+  c.client = k * r.cpu.client;
+  if (r.cpu.server < 0) return c;
+  c.server = k * r.cpu.server;
+  c.spatial = k * r.cpu.spatial;
+  c.model = k * r.cpu.model;
+  c.other = c.server - c.spatial - c.model;
+  return c;
+}
+
 json stage_json(const RunResult& r) {
   std::vector<double> e2e, transport, queue, dec, mem, prefill, decode, total;
   double batch = 0;
@@ -411,13 +430,13 @@ json stage_json(const RunResult& r) {
               {"server_total", ic::to_json(ic::summarize(total))}}}};
   if (!r.first_error.empty()) j["first_error"] = r.first_error;
   if (r.has_cpu && !r.samples.empty()) {
-    const double n = static_cast<double>(r.samples.size());
-    json c = {{"client_ms_per_request", 1e3 * r.cpu.client / n}};
-    if (r.cpu.server >= 0) {
-      c["server_ms_per_request"] = 1e3 * r.cpu.server / n;
-      c["server_spatial_ms_per_request"] = 1e3 * r.cpu.spatial / n;
-      c["server_model_ms_per_request"] = 1e3 * r.cpu.model / n;
-      c["server_other_ms_per_request"] = 1e3 * (r.cpu.server - r.cpu.spatial - r.cpu.model) / n;
+    const CpuPerRequest cpu = cpu_per_request(r);
+    json c = {{"client_ms_per_request", cpu.client}};
+    if (cpu.server >= 0) {
+      c["server_ms_per_request"] = cpu.server;
+      c["server_spatial_ms_per_request"] = cpu.spatial;
+      c["server_model_ms_per_request"] = cpu.model;
+      c["server_other_ms_per_request"] = cpu.other;
     }
     j["cpu"] = c;
   }
@@ -606,9 +625,6 @@ int main(int argc, char** argv) {
     std::vector<RunResult> runs;
     json derived = json::object();
     std::vector<ic::Series> hist;
-    const auto cpu_per_request = [](const RunResult& r, double CpuSnap::*part) {
-      return r.samples.empty() ? 0.0 : 1e3 * r.cpu.*part / static_cast<double>(r.samples.size());
-    };
     auto record = [&](RunResult r) {
       std::printf("  %-28s n=%-5zu err=%-3d p50 %8.2f  p99 %8.2f ms  %7.2f req/s\n", r.name.c_str(), r.samples.size(),
                   r.errors, p(r, 50), p(r, 99), r.throughput());
@@ -653,11 +669,9 @@ int main(int argc, char** argv) {
             {"request_bytes", insightmap::bench::serialized_bytes(req)},
             {"reply_bytes", rb},
             {"frame_bytes", fs.frames.front().rgb().data().size() + fs.frames.front().depth().data().size()},
-            {"server_cpu_ms_per_request", cpu_per_request(ours, &CpuSnap::server)},
-            {"server_cpu_outside_model_spatial_ms_per_request",
-             cpu_per_request(ours, &CpuSnap::server) - cpu_per_request(ours, &CpuSnap::model) -
-                 cpu_per_request(ours, &CpuSnap::spatial)},
-            {"bench_cpu_ms_per_request", cpu_per_request(ours, &CpuSnap::client)},
+            {"server_cpu_ms_per_request", cpu_per_request(ours).server},
+            {"server_cpu_outside_model_spatial_ms_per_request", cpu_per_request(ours).other},
+            {"bench_cpu_ms_per_request", cpu_per_request(ours).client},
             {"targets", "overhead p50 <= 1 ms and <= 3x echo; p99 <= 3 ms; server CPU outside model+spatial <= 2 ms"}};
       }
       derived["transport"] = t;
@@ -724,16 +738,12 @@ int main(int argc, char** argv) {
       // What the cores allow: each request costs (server + bench) CPU; with C cores the machine
       // completes at most C / that per second, and 8 closed-loop robots sharing it wait 8 / limit.
       const double cores = static_cast<double>(std::thread::hardware_concurrency());
-      const double cpu_ms = runs[a].cpu.server < 0 ? 0.0
-                                                   : cpu_per_request(runs[a], &CpuSnap::server) +
-                                                         cpu_per_request(runs[a], &CpuSnap::client);
+      const double cpu_ms = cpu_per_request(runs[a]).total();
       const double limit_rps = cpu_ms > 0 ? cores * 1e3 / cpu_ms : 0.0;
       derived["machine_limit"] = {
           {"cores", cores},
           {"cpu_ms_per_request_1_robot", cpu_ms},
-          {"cpu_ms_per_request_8_robots",
-           runs[b].cpu.server < 0 ? 0.0
-                                  : cpu_per_request(runs[b], &CpuSnap::server) + cpu_per_request(runs[b], &CpuSnap::client)},
+          {"cpu_ms_per_request_8_robots", cpu_per_request(runs[b]).total()},
           {"limit_rps", limit_rps},
           {"throughput_8_fraction_of_limit", ratio(runs[b].throughput(), limit_rps)},
           {"p50_8_implied_by_limit_ms", limit_rps > 0 ? 8e3 / limit_rps : 0.0},
@@ -832,12 +842,10 @@ int main(int argc, char** argv) {
           "echo anchor).\n\n"
        << "| run | n | server CPU ms/req | spatial | model | other | bench CPU ms/req |\n|---|---|---|---|---|---|---|\n";
     for (const auto& r : runs) {
-      if (!r.has_cpu || r.samples.empty() || r.cpu.server < 0) continue;
-      md << "| " << r.name << " | " << r.samples.size() << " | " << fmt(cpu_per_request(r, &CpuSnap::server)) << " | "
-         << fmt(cpu_per_request(r, &CpuSnap::spatial)) << " | " << fmt(cpu_per_request(r, &CpuSnap::model)) << " | "
-         << fmt(cpu_per_request(r, &CpuSnap::server) - cpu_per_request(r, &CpuSnap::spatial) -
-                cpu_per_request(r, &CpuSnap::model))
-         << " | " << fmt(cpu_per_request(r, &CpuSnap::client)) << " |\n";
+      const CpuPerRequest c = cpu_per_request(r);
+      if (!r.has_cpu || r.samples.empty() || c.server < 0) continue;
+      md << "| " << r.name << " | " << r.samples.size() << " | " << fmt(c.server) << " | " << fmt(c.spatial) << " | "
+         << fmt(c.model) << " | " << fmt(c.other) << " | " << fmt(c.client) << " |\n";
     }
     if (!derived.empty()) md << "\nDerived:\n\n```json\n" << derived.dump(2) << "\n```\n";
     ic::write_file_atomic(o.out_dir + "/bench.json", out.dump(2) + "\n");

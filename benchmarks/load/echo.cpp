@@ -33,13 +33,15 @@ eprosima::fastrtps::Duration_t duration(int ms) {
 
 }  // namespace
 
+// One type object each (its constructor computes the type's maximum size and allocates a key
+// buffer); the size providers only read the sample, so robot threads may share them.
 std::size_t serialized_bytes(const wire::Request& r) {
-  wire::RequestPubSubType t;
+  static wire::RequestPubSubType t;
   return t.getSerializedSizeProvider(const_cast<wire::Request*>(&r))();
 }
 
 std::size_t serialized_bytes(const wire::Reply& r) {
-  wire::ReplyPubSubType t;
+  static wire::ReplyPubSubType t;
   return t.getSerializedSizeProvider(const_cast<wire::Reply*>(&r))();
 }
 

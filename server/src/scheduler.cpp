@@ -333,10 +333,11 @@ void Scheduler::loop() {
       std::lock_guard<std::mutex> lock(mutex_);
       stats_.active = active_.size();
     }
-    const double cpu0 = active_.empty() ? 0.0 : process_cpu_seconds();
-    if (!active_.empty()) step();
+    const bool stepping = !active_.empty();
+    const double cpu0 = stepping ? process_cpu_seconds() : 0.0;
+    if (stepping) step();
     finish_ready();
-    if (cpu0 > 0) metrics_.add("insightmap_stage_cpu_seconds_total", "stage=\"model\"", process_cpu_seconds() - cpu0);
+    if (stepping) metrics_.add("insightmap_stage_cpu_seconds_total", "stage=\"model\"", process_cpu_seconds() - cpu0);
     sweep_active();
     update_gauges();
     {

@@ -6,6 +6,7 @@
 // difference between the two would come from the robot's path through DDS: frames, steps,
 // action parsing, macro expansion, the trajectory or the metrics.
 #include "insightmap/clients/robot.hpp"
+#include "robot_support.hpp"
 #include "support.hpp"
 
 #include <gtest/gtest.h>
@@ -32,19 +33,6 @@ class TestEngineRule : public ie::NavPolicy {
   }
 };
 
-ic::RobotConfig robot_config() {
-  ic::RobotConfig c;
-  c.bench.split = "val_unseen";
-  c.bench.scenes = 1;
-  c.bench.episodes = 2;
-  c.bench.max_low_steps = 40;
-  c.bench.tasks = {insightmap::tasks::TaskKind::navigation};
-  c.width = 64;
-  c.height = 64;
-  c.encoding = ic::FrameEncoding::png;
-  return c;
-}
-
 }  // namespace
 
 TEST(Robot, ClosedLoopThroughTheServerEqualsInProcess) {
@@ -56,7 +44,7 @@ TEST(Robot, ClosedLoopThroughTheServerEqualsInProcess) {
   ic::Client client(co);
   ic::test_support::wait_ready(client, *server);
 
-  const ic::RobotConfig cfg = robot_config();
+  const ic::RobotConfig cfg = ic::test_support::small_robot_config(ic::FrameEncoding::png);
   const ic::RobotRun remote = ic::run_robot(client, cfg);
   auto scenes = ic::make_robot_scenes(cfg.bench);
   TestEngineRule rule;

@@ -20,6 +20,7 @@
 #include "insightmap/ros2/sensor_msgsPubSubTypes.h"
 #include "insightmap/ros2/std_msgsPubSubTypes.h"
 #include "insightmap/tasks/actions.hpp"
+#include "robot_support.hpp"
 #include "support.hpp"
 
 #include <fastdds/dds/subscriber/DataReaderListener.hpp>
@@ -280,19 +281,6 @@ class RosNavPolicy : public ie::NavPolicy {
   insightmap::spatial::CameraIntrinsics k_;
 };
 
-ic::RobotConfig robot_config() {
-  ic::RobotConfig c;
-  c.bench.split = "val_unseen";
-  c.bench.scenes = 1;
-  c.bench.episodes = 2;
-  c.bench.max_low_steps = 40;
-  c.bench.tasks = {insightmap::tasks::TaskKind::navigation};
-  c.width = 64;
-  c.height = 64;
-  c.encoding = ic::FrameEncoding::raw;
-  return c;
-}
-
 }  // namespace
 
 TEST(Ros2Bridge, RosRobotEpisodesEqualTheNativeRobotsAndBadInputIsLogged) {
@@ -316,7 +304,7 @@ TEST(Ros2Bridge, RosRobotEpisodesEqualTheNativeRobotsAndBadInputIsLogged) {
   ASSERT_TRUE(ros.wait_bridge(std::chrono::seconds(30))) << read_file(log);
 
   // The native robot (insightmap-robot's library) and the ROS 2 robot on the same episodes.
-  const ic::RobotConfig cfg = robot_config();
+  const ic::RobotConfig cfg = ic::test_support::small_robot_config(ic::FrameEncoding::raw);
   const ic::RobotRun native = ic::run_robot(client, cfg);
   auto scenes = ic::make_robot_scenes(cfg.bench);
   RosNavPolicy policy(ros, log, cfg.width, cfg.height);
@@ -489,7 +477,7 @@ TEST(Ros2Bridge, ShippedCheckpointEpisodeEqualsTheNativeRobot) {
   RosRobot ros("rt/robot1", kRos);
   ASSERT_TRUE(ros.wait_bridge(std::chrono::seconds(30), /*twist=*/false)) << read_file(log);
 
-  ic::RobotConfig cfg = robot_config();
+  ic::RobotConfig cfg = ic::test_support::small_robot_config(ic::FrameEncoding::raw);
   cfg.bench.episodes = 1;
   ic::apply_checkpoint_nav_settings(ckpt, cfg.bench);  // the episodes insightmap-eval would draw
   const ic::RobotRun native = ic::run_robot(client, cfg);
